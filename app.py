@@ -1,0 +1,14 @@
+#!/usr/bin/env python3
+"""vsdemo: visual servoing in a whole-body QP for a humanoid (Agravante et al., RA-L 2017).
+
+    python app.py                                   interactive web UI
+    python app.py --headless --scenario stand --duration 10 --out runs/stand
+    python app.py --list-scenarios
+"""
+
+import sys
+
+from vsdemo.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

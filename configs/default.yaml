@@ -1,0 +1,52 @@
+# vsdemo run configuration: every field, with its default. Scenario files in scenarios/
+# override some of these; `--set a.b=value` overrides any. Units are SI unless named.
+scenario: stand            # name of the scenario (see `python app.py --list-scenarios`)
+robot: jvrc1               # robot config in configs/robots/
+duration_s: 10.0           # simulated time of a headless run [s]
+seed: 0                    # seeds every random choice (image noise, random waypoints)
+
+sim:
+  dt_control_s: 0.005      # control period [s] (the paper: 5 ms on HRP-4)
+  physics_substeps: 1      # physics steps per control period (physics dt = dt_control_s / this)
+  command: torque          # torque: QP torques | position: integrated q̈ tracked by joint servos
+  ground_friction: 1.0     # Coulomb friction of soles and ground in the simulator
+  solver_iterations: 10    # PyBullet constraint solver iterations per physics step
+  fall_base_height_band_m: [0.5, 1.2]  # the robot has fallen when its base leaves this band [m]
+  fall_max_tilt_rad: 0.6   # ... or its base tilts more than this from upright [rad]
+
+controller:
+  solver: daqp             # daqp (exact dual active-set) | osqp (ADMM, warm-started)
+  osqp_eps: 1.0e-5         # OSQP absolute and relative tolerance
+  osqp_force_scale_N: 100.0  # OSQP solves for f / this, so forces and q̈ have similar size
+  # Tracking tasks (eq. 12): kp = stiffness k [1/s²], damping_ratio ζ (b = 2 ζ √k), weight w.
+  # Weights give the pseudo-hierarchy of eq. 33: CoM >> base orientation >> posture.
+  com:
+    kp: 20.0
+    damping_ratio: 1.0
+    weight: 1000.0
+  base_orientation:
+    kp: 20.0
+    damping_ratio: 1.0
+    weight: 300.0
+  posture:
+    kp: 10.0
+    damping_ratio: 1.0
+    weight: 1.0
+  contacts:
+    friction_coefficient: 0.5        # μ of the linearized cones (below the simulator's, for margin)
+    min_normal_force_N: 1.0          # per sole corner: unilateral, and keeps every corner loaded
+    foot_acceleration_damping: 20.0  # contacting feet: J q̈ + J̇q̇ = −k J q̇ [1/s]
+    force_regularization_weight: 1.0e-3  # pulls the forces toward an even share of the weight
+  joint_limits:
+    interactive_fraction: 0.1        # damper starts this fraction of the range from a limit
+    safety_fraction: 0.01            # ... and stops the joint this fraction from it
+    damper_gain_rad_s: 0.5           # ξ: velocity allowed toward the limit at the interactive distance
+    enabled_torque_limits: true      # |M q̈ + h − Jcᵀf| ≤ τ_max on every joint
+  acceleration_regularization: 1.0e-4  # w/2 ‖q̈‖²: strict convexity
+  fallback_damping: 10.0             # failed solve: q̈ = −this · q̇ on the joints [1/s]
+
+push:
+  enabled: false           # apply one push on the torso
+  time_s: 2.0              # when [s]
+  duration_s: 0.2          # for how long [s]
+  force_N: [0.0, 60.0, 0.0]  # world frame [N]

@@ -1,0 +1,2 @@
+# stand: stand still in half-sitting under the balance QP (CoM, contacts, limits, posture).
+scenario: stand

@@ -1,0 +1,73 @@
+"""Command line of app.py. Bad input (unknown scenario, bad config field or value, missing file,
+unusable output folder) prints one line ``error: ...`` and exits with code 2, no traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .config import ConfigError, available_scenarios, load_robot_config, load_run_config
+from .record import OutputDirError, prepare_output_dir
+
+EXIT_USAGE = 2
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not argparse's usage + message
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="app.py", description="Visual servoing in a whole-body QP (Agravante et al., RA-L 2017).")
+    p.add_argument("--headless", action="store_true", help="run a scenario without UI and record it")
+    p.add_argument("--scenario", help="scenario name (see --list-scenarios)")
+    p.add_argument("--list-scenarios", action="store_true", help="print the scenarios and exit")
+    p.add_argument("--config", type=Path, help="a config.yaml to start from (e.g. a recorded run's)")
+    p.add_argument("--set", dest="assignments", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a config field, e.g. --set controller.com.kp=30 (repeatable)")
+    p.add_argument("--duration", type=float, help="simulated seconds (overrides duration_s)")
+    p.add_argument("--seed", type=int, help="random seed (overrides seed)")
+    p.add_argument("--robot", help="robot config name (overrides robot)")
+    p.add_argument("--out", type=Path, help="output folder of a headless run (created; must be new or empty)")
+    p.add_argument("--overwrite", action="store_true", help="allow a non-empty --out folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--host", default="127.0.0.1", help="UI bind address (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="UI port")
+    return p
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        if args.list_scenarios:
+            for name in available_scenarios():
+                print(name)
+            return 0
+        assignments = list(args.assignments)
+        if args.duration is not None:
+            assignments.append(f"duration_s={args.duration}")
+        if args.seed is not None:
+            assignments.append(f"seed={args.seed}")
+        if args.robot is not None:
+            assignments.append(f"robot={args.robot}")
+        scenario = args.scenario
+        if scenario is None and args.config is None:
+            scenario = "stand"
+        cfg = load_run_config(scenario, args.config, assignments)
+
+        load_robot_config(cfg.robot)  # fail early, with one line, on an unknown robot
+        if args.headless:
+            if args.out is None:
+                raise ConfigError("--headless needs --out DIR")
+            out = prepare_output_dir(args.out, args.overwrite)
+            from .headless import run_headless
+
+            summary = run_headless(cfg, out, show_progress=not args.quiet)
+            verdict = "passed" if summary["success"]["passed"] else "FAILED: " + "; ".join(summary["success"]["failures"])
+            print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
+                  f"RTF {summary['realtime_factor']:.2f}, success {verdict}")
+            return 0 if summary["complete"] else 1
+        print("error: the interactive UI is not built yet; use --headless (see README)", file=sys.stderr)
+        return EXIT_USAGE
+    except (ConfigError, OutputDirError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE

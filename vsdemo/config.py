@@ -1,0 +1,345 @@
+"""Typed, validated configuration.
+
+The values live in YAML only: ``configs/default.yaml`` holds every field (each commented),
+``configs/scenarios/<name>.yaml`` overrides some of them, ``--set a.b=value`` overrides any.
+The dataclasses below hold the *types and allowed ranges*; they have no defaults, so a value
+can never silently come from code instead of the YAML a user reads. The robot's own facts
+(frames, limits, posture) are in ``configs/robots/<name>.yaml`` and validated the same way.
+
+Every error is a :class:`ConfigError` whose message is one line naming the field, e.g.
+``controller.com.kp: must be >= 0, got -1.0``; the CLI prints it and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A bad config value or file; the message is one line naming the field."""
+
+
+def bounded(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False):
+    """A dataclass field whose numeric value must lie in [lo, hi] (or (lo, hi] with lo_open)."""
+    return dataclasses.field(metadata={"lo": lo, "hi": hi, "lo_open": lo_open})
+
+
+def positive():
+    return bounded(0.0, lo_open=True)
+
+
+def nonneg():
+    return bounded(0.0)
+
+
+# --------------------------------------------------------------------------- schema: robot
+
+
+@dataclasses.dataclass(frozen=True)
+class SoleConfig:
+    half_length_m: float = positive()     # along the foot's x
+    half_width_m: float = positive()      # along the foot's y
+    thickness_m: float = positive()
+    center_in_ankle_m: tuple[float, float, float]  # sole bottom centre in the ankle link frame
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    name: str
+    urdf_package: str                     # Python package that ships the URDF
+    urdf_attribute: str                   # attribute of that package holding the URDF path
+    mesh_package_dirs_from: str           # how package:// is resolved: "package_parent"
+    locked_joints: list[str]
+    feet: dict[str, str]                  # contact name -> link name
+    hands: dict[str, str]
+    camera_frame: str
+    camera_horizontal_fov_rad: float = positive()
+    camera_near_m: float = positive()
+    camera_far_m: float = positive()
+    torso_link: str
+    base_link: str
+    sole: SoleConfig
+    half_sitting: dict[str, float]        # joint name -> angle [rad]; others 0
+    flatten_feet_joints: dict[str, list[str]]  # foot -> [ankle roll joint, ankle pitch joint]
+    torque_limit_scale: float = bounded(0.0, 1.0, lo_open=True)
+    torque_limits_Nm: dict[str, float]    # overrides of the URDF's effort limits
+    velocity_limit_scale: float = bounded(0.0, 1.0, lo_open=True)
+    position_gain: float = positive()     # PyBullet POSITION_CONTROL positionGain (position mode)
+    velocity_gain: float = positive()     # PyBullet POSITION_CONTROL velocityGain (position mode)
+
+
+# --------------------------------------------------------------------------- schema: run
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    dt_control_s: float = bounded(0.0005, 0.05)
+    physics_substeps: int = bounded(1, 50)
+    command: Literal["torque", "position"]
+    ground_friction: float = positive()
+    solver_iterations: int = bounded(1, 500)
+    fall_base_height_band_m: tuple[float, float]  # base z must stay inside [lo, hi]
+    fall_max_tilt_rad: float = bounded(0.0, 3.2, lo_open=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class GainsConfig:
+    kp: float = nonneg()                  # stiffness k of eq. 12 [1/s^2]
+    damping_ratio: float = nonneg()       # b = 2 * damping_ratio * sqrt(k); 1 = critical
+    weight: float = nonneg()              # w_i of eq. 32
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.damping_ratio * self.kp ** 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactConfig:
+    friction_coefficient: float = positive()   # mu of the linearized cone (below the sim's)
+    min_normal_force_N: float = nonneg()       # per contact point
+    foot_acceleration_damping: float = nonneg()  # J qdd + Jdot qd = -k J qd on contacting feet
+    force_regularization_weight: float = nonneg()
+
+
+@dataclasses.dataclass(frozen=True)
+class JointLimitsConfig:
+    interactive_fraction: float = bounded(0.0, 0.5, lo_open=True)  # d_i as a fraction of the range
+    safety_fraction: float = bounded(0.0, 0.5)                      # d_s as a fraction of the range
+    damper_gain_rad_s: float = positive()                           # xi of the velocity damper
+    enabled_torque_limits: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    solver: Literal["daqp", "osqp"]
+    osqp_eps: float = positive()
+    osqp_force_scale_N: float = positive()
+    com: GainsConfig
+    base_orientation: GainsConfig
+    posture: GainsConfig
+    contacts: ContactConfig
+    joint_limits: JointLimitsConfig
+    acceleration_regularization: float = nonneg()
+    fallback_damping: float = nonneg()     # on a failed solve: qdd = -fallback_damping * qd
+
+
+@dataclasses.dataclass(frozen=True)
+class PushConfig:
+    enabled: bool
+    time_s: float = nonneg()
+    duration_s: float = nonneg()
+    force_N: tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    scenario: str
+    robot: str
+    duration_s: float = positive()
+    seed: int = nonneg()
+    sim: SimConfig
+    controller: ControllerConfig
+    push: PushConfig
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def read_yaml(path: Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        where = f" (line {line + 1})" if line is not None else ""
+        raise ConfigError(f"{path}{where}: not valid YAML") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping")
+    return data
+
+
+def merge(base: dict, override: dict, path: str = "") -> dict:
+    """Deep-merge ``override`` into a copy of ``base``; unknown keys are rejected."""
+    out = dict(base)
+    for key, value in override.items():
+        name = f"{path}{key}"
+        if key not in base:
+            raise ConfigError(f"{name}: unknown config field")
+        if isinstance(base[key], dict) and isinstance(value, dict):
+            out[key] = merge(base[key], value, name + ".")
+        else:
+            out[key] = value
+    return out
+
+
+def apply_overrides(data: dict, assignments: list[str]) -> dict:
+    """Apply ``a.b.c=value`` strings; the value is parsed as YAML (so 1e-3, true, [1, 2] work)."""
+    for item in assignments:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {key}: cannot parse value {raw!r}") from None
+        nested: Any = value
+        for part in reversed(key.strip().split(".")):
+            nested = {part: nested}
+        data = merge(data, nested)
+    return data
+
+
+def build(cls: type, data: Any, path: str = ""):
+    """Validate ``data`` against dataclass ``cls`` (types, ranges, no unknown/missing keys)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or 'config'}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            raise ConfigError(f"{path}{key}: unknown config field")
+    values = {}
+    for name, field in fields.items():
+        full = f"{path}{name}"
+        if name not in data:
+            raise ConfigError(f"{full}: missing config field")
+        value = _convert(hints[name], data[name], full)
+        _check_range(field, value, full)
+        values[name] = value
+    return cls(**values)
+
+
+def _convert(tp: Any, value: Any, path: str):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, path + ".")
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{path}: must be one of {', '.join(map(str, args))}, got {value!r}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(inner[0], value, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: must be a number, got {value!r}")
+        value = float(value)
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ConfigError(f"{path}: must be a finite number, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(f"{path}: must be a list of {len(args)} values, got {value!r}")
+        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin is list:
+        if not isinstance(value, list):
+            raise ConfigError(f"{path}: must be a list, got {value!r}")
+        return [_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: must be a mapping, got {value!r}")
+        return {_convert(args[0], k, path): _convert(args[1], v, f"{path}.{k}") for k, v in value.items()}
+    raise TypeError(f"unsupported config type {tp!r} at {path}")
+
+
+def _check_range(field: dataclasses.Field, value: Any, path: str) -> None:
+    meta = field.metadata
+    if not meta or not isinstance(value, (int, float)):
+        return
+    lo, hi, lo_open = meta["lo"], meta["hi"], meta["lo_open"]
+    if lo is not None and (value <= lo if lo_open else value < lo):
+        op = ">" if lo_open else ">="
+        rng = f"{op} {lo}" + (f" and <= {hi}" if hi is not None else "")
+        raise ConfigError(f"{path}: must be {rng}, got {value!r}")
+    if hi is not None and value > hi:
+        rng = (f"in ({lo}, {hi}]" if lo_open else f"in [{lo}, {hi}]") if lo is not None else f"<= {hi}"
+        raise ConfigError(f"{path}: must be {rng}, got {value!r}")
+
+
+def _check_relations(cfg: RunConfig) -> None:
+    """Cross-field rules that a single field's range cannot express."""
+    jl = cfg.controller.joint_limits
+    if jl.safety_fraction >= jl.interactive_fraction:
+        raise ConfigError(
+            "controller.joint_limits.safety_fraction: must be < interactive_fraction "
+            f"({jl.interactive_fraction}), got {jl.safety_fraction}"
+        )
+    lo, hi = cfg.sim.fall_base_height_band_m
+    if lo >= hi:
+        raise ConfigError(f"sim.fall_base_height_band_m: lower must be < upper, got [{lo}, {hi}]")
+
+
+def available_scenarios() -> list[str]:
+    return sorted(p.stem for p in (CONFIG_DIR / "scenarios").glob("*.yaml"))
+
+
+def resolve_run_data(
+    scenario: str | None = None,
+    config_file: Path | None = None,
+    assignments: list[str] | None = None,
+) -> dict:
+    """default.yaml <- scenario (or a saved config.yaml) <- --set; returns the raw merged dict."""
+    data = read_yaml(CONFIG_DIR / "default.yaml")
+    if config_file is not None:
+        data = merge(data, read_yaml(config_file))
+    if scenario is not None:
+        if scenario not in available_scenarios():
+            raise ConfigError(
+                f"unknown scenario {scenario!r}; choose one of: {', '.join(available_scenarios())}"
+            )
+        data = merge(data, read_yaml(CONFIG_DIR / "scenarios" / f"{scenario}.yaml"))
+    return apply_overrides(data, assignments or [])
+
+
+def load_run_config(
+    scenario: str | None = None,
+    config_file: Path | None = None,
+    assignments: list[str] | None = None,
+) -> RunConfig:
+    cfg = build(RunConfig, resolve_run_data(scenario, config_file, assignments))
+    _check_relations(cfg)
+    return cfg
+
+
+def load_robot_config(name: str) -> RobotConfig:
+    path = CONFIG_DIR / "robots" / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in (CONFIG_DIR / "robots").glob("*.yaml"))
+        raise ConfigError(f"unknown robot {name!r}; choose one of: {', '.join(known)}")
+    return build(RobotConfig, read_yaml(path), f"robots/{name}.")
+
+
+def to_plain(obj: Any) -> Any:
+    """A config dataclass as plain YAML-able data (tuples become lists)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_plain(v) for k, v in obj.items()}
+    return obj

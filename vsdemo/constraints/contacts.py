@@ -1,0 +1,104 @@
+"""Contacts: the sole corners as point contacts, their force variables and constraints.
+
+Each foot carries 4 corner points with one 3D force each (world axes), so the friction cone is
+linearized per point (a pyramid) and the CoP stays in the sole by construction. A foot that is
+not in contact keeps its variables and rows (fixed sparsity) with forces bounded to zero and
+free acceleration rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..qp import INF, Bounds, Constraint
+from ..robot import Robot
+from ..state import LOCAL, RobotState
+
+
+class ContactSet:
+    """The contact points of all feet and, per tick, their stacked world Jacobian Jc."""
+
+    def __init__(self, robot: Robot, force_cols: slice):
+        self.feet = list(robot.contacts)
+        self.points = robot.contacts
+        self.force_cols = force_cols
+        self.n_points = 4 * len(self.feet)
+        self.in_contact = {foot: True for foot in self.feet}
+        self.Jc = np.zeros((3 * self.n_points, robot.nv))  # rows: point-major, xyz
+
+    def update(self, state: RobotState) -> None:
+        for k, foot in enumerate(self.feet):
+            c = self.points[foot]
+            for i, corner in enumerate(c.corners_in_frame):
+                row = 3 * (4 * k + i)
+                self.Jc[row:row + 3] = state.point_jacobian_world(c.frame_id, corner)
+
+    def loaded_points(self) -> np.ndarray:
+        """(n_points,) bool: which points may carry force."""
+        return np.repeat([self.in_contact[f] for f in self.feet], 4)
+
+
+class ContactAcceleration:
+    """Zero 6D acceleration of each contacting foot: J q̈ + J̇q̇ = −k J q̇ (LOCAL frame).
+
+    The damping term k J q̇ bleeds off any residual foot velocity instead of keeping it.
+    """
+
+    name = "contact_acceleration"
+
+    def __init__(self, contacts: ContactSet, qdd_cols: slice, damping: float):
+        self.contacts = contacts
+        self.cols = qdd_cols
+        self.damping = damping
+        self.rows = 6 * len(contacts.feet)
+        nv = qdd_cols.stop - qdd_cols.start
+        self._A = np.zeros((self.rows, nv))
+        self._lo = np.zeros(self.rows)
+        self._hi = np.zeros(self.rows)
+
+    def constraint(self, state: RobotState) -> Constraint:
+        for k, foot in enumerate(self.contacts.feet):
+            rows = slice(6 * k, 6 * k + 6)
+            fid = self.contacts.points[foot].frame_id
+            J = state.jacobian(fid, LOCAL)
+            self._A[rows] = J
+            if self.contacts.in_contact[foot]:
+                target = -state.spatial_drift(fid, LOCAL) - self.damping * (J @ state.v)
+                self._lo[rows] = self._hi[rows] = target
+            else:
+                self._lo[rows], self._hi[rows] = -INF, INF
+        # All feet in contact: pure equalities; otherwise the free rows are inequalities (±INF).
+        equality = all(self.contacts.in_contact.values())
+        return Constraint(self.name, self._A, self._lo, self._hi, self.cols, equality=equality)
+
+
+class FrictionCones:
+    """Linearized friction cone per point, |fx|, |fy| ≤ μ fz, and the normal force bounds."""
+
+    name = "friction_cones"
+
+    def __init__(self, contacts: ContactSet, mu: float, min_normal_force_N: float):
+        self.contacts = contacts
+        self.mu = mu
+        self.min_normal_force_N = min_normal_force_N
+        n = contacts.n_points
+        self.rows = 4 * n
+        pyramid = np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
+        self._A = np.kron(np.eye(n), pyramid)  # constant: the ground is flat and level
+        self._lo = np.full(self.rows, -INF)
+        self._hi = np.zeros(self.rows)
+        self._f_lo = np.full(3 * n, -INF)
+        self._f_hi = np.full(3 * n, INF)
+
+    def constraint(self, state: RobotState) -> Constraint:
+        return Constraint(self.name, self._A, self._lo, self._hi, self.contacts.force_cols)
+
+    def bounds(self) -> Bounds:
+        loaded = self.contacts.loaded_points()
+        lo, hi = self._f_lo, self._f_hi
+        lo[:], hi[:] = -INF, INF
+        lo[2::3] = np.where(loaded, self.min_normal_force_N, 0.0)  # unilateral, fz ≥ f_min
+        for axis in range(3):
+            hi[axis::3] = np.where(loaded, INF, 0.0)
+            lo[axis::3] = np.where(loaded, lo[axis::3], 0.0)
+        return Bounds(self.name, lo, hi, self.contacts.force_cols)

@@ -1,0 +1,172 @@
+"""WholeBodyController: one tick = tasks and constraints -> one QP -> q̈, contact forces, τ.
+
+Decision variables x = [q̈ (nv), f (3 per sole corner, world axes)]. Hard constraints:
+floating-base dynamics, zero acceleration of contacting feet, friction pyramids and unilateral
+normal forces, joint limits (velocity dampers) and velocity limits, torque limits. Objectives,
+weighted (eq. 32): CoM, base orientation, posture, small regularizers; the weights follow eq. 33
+(see configs/default.yaml). A failed solve never raises out of :meth:`step`: the command falls
+back to holding the posture with damping and the failure is counted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import ControllerConfig
+from .constraints import (
+    ContactAcceleration,
+    ContactSet,
+    FloatingBaseDynamics,
+    FrictionCones,
+    JointLimits,
+    TorqueLimits,
+)
+from .constraints.torque_limits import joint_torques
+from .qp import NoSolution, QPLayout, QPProblem, make_solver
+from .robot import Robot
+from .state import RobotState
+from .tasks import (
+    AccelerationRegularization,
+    CoMTask,
+    ForceRegularization,
+    OrientationTask,
+    PostureTask,
+    Task,
+)
+
+GRAVITY = 9.81
+
+
+@dataclass
+class Command:
+    qdd: np.ndarray
+    forces_N: np.ndarray        # (3 * n_points,) world axes, point-major
+    tau_Nm: np.ndarray          # (n_joints,)
+    ok: bool                    # False: the fallback command after a failed solve
+
+
+@dataclass
+class TickTiming:
+    model_s: float = 0.0        # pinocchio update + contact Jacobians
+    assembly_s: float = 0.0     # tasks/constraints -> QP arrays
+    solve_s: float = 0.0
+
+    @property
+    def total_s(self) -> float:
+        return self.model_s + self.assembly_s + self.solve_s
+
+
+@dataclass
+class ControllerStats:
+    ticks: int = 0
+    qp_failures: int = 0
+    last_failure: str = ""
+    timings: list[TickTiming] = field(default_factory=list)
+
+
+class WholeBodyController:
+    def __init__(self, robot: Robot, cfg: ControllerConfig, dt: float, q0: np.ndarray):
+        self.robot = robot
+        self.cfg = cfg
+        self.dt = dt
+        nv = robot.nv
+        self.state = RobotState(robot)
+        self.state.update(q0, np.zeros(nv))
+
+        self.qdd_cols = slice(0, nv)
+        n_points = 4 * len(robot.contacts)
+        self.n_variables = nv + 3 * n_points
+        self.force_cols = slice(nv, self.n_variables)
+        self.contacts = ContactSet(robot, self.force_cols)
+
+        c = cfg
+        self.weight_N = robot.mass * GRAVITY
+        self.com_task = CoMTask(c.com.kp, c.com.kd, c.com.weight, self.qdd_cols, self.state.com)
+        self.base_task = OrientationTask(
+            "base_orientation", robot.frame_id(robot.cfg.base_link),
+            c.base_orientation.kp, c.base_orientation.kd, c.base_orientation.weight, self.qdd_cols,
+            np.eye(3),
+        )
+        self.posture_task = PostureTask(c.posture.kp, c.posture.kd, c.posture.weight, self.qdd_cols, nv, q0[7:])
+        self.force_regularization = ForceRegularization(
+            c.contacts.force_regularization_weight, self.force_cols, n_points, self.weight_N
+        )
+        self.tasks: list[Task] = [
+            self.com_task,
+            self.base_task,
+            self.posture_task,
+            AccelerationRegularization(c.acceleration_regularization, self.qdd_cols, nv),
+            self.force_regularization,
+        ]
+
+        self.dynamics = FloatingBaseDynamics(self.contacts, self.n_variables, nv)
+        self.contact_acceleration = ContactAcceleration(self.contacts, self.qdd_cols, c.contacts.foot_acceleration_damping)
+        self.friction = FrictionCones(self.contacts, c.contacts.friction_coefficient, c.contacts.min_normal_force_N)
+        self.joint_limits = JointLimits(
+            robot, self.qdd_cols, dt, c.joint_limits.interactive_fraction,
+            c.joint_limits.safety_fraction, c.joint_limits.damper_gain_rad_s,
+        )
+        self.row_constraints = [self.dynamics, self.contact_acceleration, self.friction]
+        if c.joint_limits.enabled_torque_limits:
+            self.row_constraints.append(TorqueLimits(self.contacts, self.n_variables, nv, robot.tau_max))
+        self.layout = QPLayout(self.n_variables, [(k.name, k.rows) for k in self.row_constraints])
+
+        # OSQP works on scaled variables: q̈ in rad/s², forces in units of osqp_force_scale_N.
+        scale = np.ones(self.n_variables)
+        scale[self.force_cols] = c.osqp_force_scale_N
+        self.solver = make_solver(c.solver, self.layout, scale=scale, eps=c.osqp_eps)
+        self.stats = ControllerStats()
+        self.last_problem: QPProblem | None = None
+        self.last_command: Command | None = None
+
+    # ------------------------------------------------------------------ one tick
+
+    def build_problem(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> tuple[QPProblem, TickTiming]:
+        timing = TickTiming()
+        t0 = time.perf_counter()
+        self.state.update(q, v, t)
+        self.contacts.update(self.state)
+        t1 = time.perf_counter()
+        s = self.state
+        self.force_regularization.set_loaded_points(self.contacts.loaded_points(), self.weight_N)
+        objectives = [task.objective(s) for task in self.tasks if task.enabled and task.weight > 0]
+        rows = [k.constraint(s) for k in self.row_constraints]
+        bounds = [self.joint_limits.bounds(s), self.friction.bounds()]
+        problem = self.layout.assemble(objectives, rows, bounds)
+        timing.model_s = t1 - t0
+        timing.assembly_s = time.perf_counter() - t1
+        self.last_problem = problem
+        return problem, timing
+
+    def step(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> Command:
+        problem, timing = self.build_problem(q, v, t)
+        t0 = time.perf_counter()
+        try:
+            x = self.solver.solve(problem).x
+            qdd, forces = x[self.qdd_cols], x[self.force_cols]
+            command = Command(qdd, forces, joint_torques(self.state, self.contacts, qdd, forces), True)
+        except NoSolution as exc:
+            command = self._fallback(str(exc))
+        timing.solve_s = time.perf_counter() - t0
+        self.stats.ticks += 1
+        self.stats.timings.append(timing)
+        self.last_command = command
+        return command
+
+    def _fallback(self, reason: str) -> Command:
+        """Safe command after a failed solve: the last valid forces, joints damped toward rest."""
+        self.stats.qp_failures += 1
+        self.stats.last_failure = reason
+        s = self.state
+        qdd = np.zeros(self.robot.nv)
+        qdd[6:] = -self.cfg.fallback_damping * s.v[6:]
+        if self.last_command is not None and self.last_command.ok:
+            forces = self.last_command.forces_N
+        else:
+            forces = self.force_regularization.f_ref.copy()
+        tau = joint_torques(s, self.contacts, qdd, forces)
+        tau = np.clip(tau, -self.robot.tau_max, self.robot.tau_max)
+        return Command(qdd, forces, tau, False)

@@ -1,0 +1,133 @@
+"""The closed loop of one run: sensors -> controller -> command -> physics, once per control period.
+
+This is the only place that joins the simulator and the controller. What crosses from the
+simulator to the controller is a :class:`vsdemo.sim.SimState` (encoders, base estimate, force
+sensors); the ground truth the loop also reads (true CoM, contacts with the ground, sole
+positions) goes to :class:`BalanceMonitor` for metrics and fall detection only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .config import RunConfig
+from .controller import Command, WholeBodyController
+from .robot import Robot, load_robot
+from .sim import Simulation, SimState
+
+
+@dataclass
+class FallStatus:
+    fell: bool = False
+    reason: str = ""
+    t: float | None = None
+
+
+class BalanceMonitor:
+    """Ground-truth balance metrics: fall, foot slip, CoM vs support polygon (tests, summary)."""
+
+    def __init__(self, sim: Simulation, cfg: RunConfig):
+        self.sim = sim
+        self.cfg = cfg
+        self.fall = FallStatus()
+        self.max_foot_slip_m = 0.0
+        self.min_support_margin_m = np.inf
+        self.max_com_error_m = 0.0
+        self._sole_start = sim.sole_centers()
+        self._com_start = sim.com_position()
+
+    def update(self, state: SimState) -> None:
+        sim = self.sim
+        for foot, p in sim.sole_centers().items():
+            self.max_foot_slip_m = max(self.max_foot_slip_m, float(np.linalg.norm((p - self._sole_start[foot])[:2])))
+        com = sim.com_position()
+        self.max_com_error_m = max(self.max_com_error_m, float(np.linalg.norm(com - self._com_start)))
+        self.min_support_margin_m = min(self.min_support_margin_m, self.support_margin(com))
+        if self.fall.fell:
+            return
+        z = state.q[2]
+        lo, hi = self.cfg.sim.fall_base_height_band_m
+        up = _rotate_z_axis(state.q[3:7])
+        tilt = float(np.arccos(np.clip(up[2], -1.0, 1.0)))
+        if not lo <= z <= hi:
+            self.fall = FallStatus(True, f"base height {z:.3f} m outside [{lo}, {hi}]", state.t)
+        elif tilt > self.cfg.sim.fall_max_tilt_rad:
+            self.fall = FallStatus(True, f"base tilt {tilt:.2f} rad", state.t)
+        elif sim.non_foot_ground_contact():
+            self.fall = FallStatus(True, "a body other than the feet touched the ground", state.t)
+
+    def support_margin(self, com: np.ndarray) -> float:
+        """Signed distance [m] of the CoM's ground projection inside the support polygon."""
+        pts = self.sim.sole_corner_positions_in_contact()
+        if len(pts) < 3:
+            return -np.inf
+        return signed_distance_in_hull(com[:2], pts[:, :2])
+
+
+def signed_distance_in_hull(p: np.ndarray, points: np.ndarray) -> float:
+    """Distance of 2D point p to the boundary of the convex hull of ``points``; negative outside."""
+    hull = cv2.convexHull(points.astype(np.float32), clockwise=False)[:, 0, :].astype(float)
+    edges = np.roll(hull, -1, axis=0) - hull
+    # Counter-clockwise hull (in a y-up frame): the inside is on the left of every edge.
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / np.linalg.norm(edges, axis=1)[:, None]
+    return float(-np.max(np.einsum("ij,ij->i", normals, p - hull)))
+
+
+def _rotate_z_axis(quat_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = quat_xyzw
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+class ClosedLoop:
+    """Simulator + controller + command interface for one run of a config."""
+
+    def __init__(self, cfg: RunConfig, robot: Robot | None = None):
+        self.cfg = cfg
+        self.robot = robot or load_robot(cfg.robot)
+        self.q0 = self.robot.neutral_half_sitting()
+        self.sim = Simulation(self.robot, cfg, self.q0)
+        self.controller = WholeBodyController(self.robot, cfg.controller, cfg.sim.dt_control_s, self.q0)
+        self.monitor = BalanceMonitor(self.sim, cfg)
+        self.dt = cfg.sim.dt_control_s
+        self.tick = 0
+        # Position mode: the integrated joint references (the QP runs on them, as mc_rtc does).
+        self.q_ref = self.q0[7:].copy()
+        self.v_ref = np.zeros(self.robot.n_joints)
+        self.last_state: SimState | None = None
+        self.last_command: Command | None = None
+        self.wall_time_s = 0.0
+
+    @property
+    def t(self) -> float:
+        return self.tick * self.dt
+
+    def step(self) -> None:
+        t_wall = time.perf_counter()
+        cfg = self.cfg
+        if cfg.push.enabled and self.tick == round(cfg.push.time_s / self.dt):
+            self.sim.push(np.array(cfg.push.force_N), cfg.push.duration_s)
+        state = self.sim.read_state()
+        state.t = self.t
+        q, v = state.q, state.v
+        if cfg.sim.command == "position":
+            q, v = q.copy(), v.copy()
+            q[7:], v[6:] = self.q_ref, self.v_ref
+        command = self.controller.step(q, v, self.t)
+        if cfg.sim.command == "torque":
+            self.sim.apply_torques(command.tau_Nm)
+        else:
+            self.v_ref = self.v_ref + command.qdd[6:] * self.dt
+            self.q_ref = np.clip(self.q_ref + self.v_ref * self.dt, self.robot.q_lower, self.robot.q_upper)
+            self.sim.apply_joint_references(self.q_ref, self.v_ref)
+        self.sim.step()
+        self.tick += 1
+        self.monitor.update(state)
+        self.last_state, self.last_command = state, command
+        self.wall_time_s += time.perf_counter() - t_wall
+
+    def close(self) -> None:
+        self.sim.close()

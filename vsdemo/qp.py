@@ -1,0 +1,240 @@
+"""The whole-body QP: plain data from tasks and constraints, a fixed layout, two solver backends.
+
+    min_x  ½ xᵀ H x + gᵀ x      s.t.   lb ≤ x ≤ ub,   l ≤ A x ≤ u   (rows with l = u are equalities)
+
+built as the weighted sum of eq. 32: every :class:`Objective` is a least-squares term
+``w/2 ‖J x − r‖²``, i.e. H += w JᵀJ and g −= w Jᵀr (eq. 10 with eq. 12-14 expanded). Tasks and
+constraints never call a solver; :class:`QPLayout` fixes the row count of every constraint at
+set-up, so the sparsity pattern never changes (inactive rows get infinite bounds) and OSQP can
+update in place instead of re-setting up. A failed solve raises :class:`NoSolution`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+INF = 1e20  # "no bound": finite so that both solvers accept it
+
+
+class NoSolution(RuntimeError):
+    """The solver did not return a usable solution (status in the message)."""
+
+
+@dataclass
+class Objective:
+    """``weight/2 ‖J x[cols] − r‖²``."""
+
+    name: str
+    J: np.ndarray
+    r: np.ndarray
+    weight: float
+    cols: slice
+
+
+@dataclass
+class Constraint:
+    """``lower ≤ A x[cols] ≤ upper``; an equality when ``equality`` (then lower == upper)."""
+
+    name: str
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    cols: slice
+    equality: bool = False
+
+
+@dataclass
+class Bounds:
+    """``lower ≤ x[cols] ≤ upper``: simple bounds, intersected with other bounds on the same x."""
+
+    name: str
+    lower: np.ndarray
+    upper: np.ndarray
+    cols: slice
+
+
+@dataclass
+class QPProblem:
+    H: np.ndarray
+    g: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    A: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    is_equality: np.ndarray  # (m,) bool
+
+    @property
+    def n(self) -> int:
+        return self.H.shape[0]
+
+    def violation(self, x: np.ndarray) -> float:
+        """Largest violation of any bound or row by x (0 when feasible)."""
+        Ax = self.A @ x
+        return float(
+            max(
+                np.max(self.lb - x, initial=0.0), np.max(x - self.ub, initial=0.0),
+                np.max(self.l - Ax, initial=0.0), np.max(Ax - self.u, initial=0.0),
+            )
+        )
+
+
+class QPLayout:
+    """Fixed rows of the problem: the constraint names and sizes given at set-up, in order."""
+
+    def __init__(self, n: int, rows: list[tuple[str, int]]):
+        self.n = n
+        self.slices: dict[str, slice] = {}
+        start = 0
+        for name, count in rows:
+            self.slices[name] = slice(start, start + count)
+            start += count
+        self.m = start
+        self.problem = QPProblem(
+            H=np.zeros((n, n)), g=np.zeros(n), lb=np.full(n, -INF), ub=np.full(n, INF),
+            A=np.zeros((self.m, n)), l=np.full(self.m, -INF), u=np.full(self.m, INF),
+            is_equality=np.zeros(self.m, dtype=bool),
+        )
+
+    def assemble(
+        self, objectives: list[Objective], constraints: list[Constraint], bounds: list[Bounds]
+    ) -> QPProblem:
+        p = self.problem
+        p.H[:] = 0.0
+        p.g[:] = 0.0
+        for o in objectives:
+            Jw = o.weight * o.J
+            p.H[o.cols, o.cols] += Jw.T @ o.J
+            p.g[o.cols] -= Jw.T @ o.r
+        p.lb[:] = -INF
+        p.ub[:] = INF
+        for b in bounds:
+            np.maximum(p.lb[b.cols], b.lower, out=p.lb[b.cols])
+            np.minimum(p.ub[b.cols], b.upper, out=p.ub[b.cols])
+        for c in constraints:
+            rows = self.slices[c.name]
+            if c.A.shape[0] != rows.stop - rows.start:
+                raise ValueError(f"constraint {c.name}: {c.A.shape[0]} rows, layout has {rows.stop - rows.start}")
+            p.A[rows] = 0.0
+            p.A[rows, c.cols] = c.A
+            p.l[rows] = np.clip(c.lower, -INF, INF)
+            p.u[rows] = np.clip(c.upper, -INF, INF)
+            p.is_equality[rows] = c.equality
+        return p
+
+
+@dataclass
+class Solution:
+    x: np.ndarray
+    solve_time_s: float
+    iterations: int
+
+
+class DaqpSolver:
+    """DAQP: exact dual active-set; dense; simple bounds passed as such; equalities by sense 5."""
+
+    name = "daqp"
+
+    def __init__(self, layout: QPLayout, **_):
+        import daqp
+
+        self._daqp = daqp
+        self.layout = layout
+        n, m = layout.n, layout.m
+        self._bu = np.empty(n + m)
+        self._bl = np.empty(n + m)
+        self._sense = np.zeros(n + m, dtype=np.int32)
+
+    def solve(self, p: QPProblem) -> Solution:
+        n = p.n
+        self._bu[:n], self._bu[n:] = p.ub, p.u
+        self._bl[:n], self._bl[n:] = p.lb, p.l
+        self._sense[n:] = np.where(p.is_equality, 5, 0)
+        t0 = time.perf_counter()
+        x, _, exitflag, info = self._daqp.solve(p.H, p.g, p.A, self._bu, self._bl, self._sense)
+        elapsed = time.perf_counter() - t0
+        if exitflag != 1 or not np.all(np.isfinite(x)):
+            raise NoSolution(f"daqp exitflag {exitflag}")
+        return Solution(np.asarray(x), elapsed, int(info.get("iterations", 0)))
+
+
+class OsqpSolver:
+    """OSQP: set up once with a dense-pattern sparse structure, then update + warm start.
+
+    Variables are scaled (x = D y) so that forces and accelerations have similar magnitude:
+    OSQP's ADMM converges poorly on badly scaled problems.
+    """
+
+    name = "osqp"
+
+    def __init__(self, layout: QPLayout, scale: np.ndarray | None = None, eps: float = 1e-5):
+        import osqp
+
+        self._osqp = osqp
+        self.layout = layout
+        n, m = layout.n, layout.m
+        self.D = np.ones(n) if scale is None else np.asarray(scale, dtype=float)
+        # Full (dense) patterns: upper triangle of H, all of [I; A]. Structural zeros stay.
+        P = sp.csc_matrix(np.triu(np.ones((n, n))))
+        self._P_rows, self._P_cols = _csc_coordinates(P)
+        A = sp.csc_matrix(np.vstack([np.eye(n), np.ones((m, n))]))
+        self._A_rows, self._A_cols = _csc_coordinates(A)
+        self._Afull = np.zeros((n + m, n))
+        self._Afull[:n] = np.eye(n)  # bound rows, on the scaled variables y = x / D
+        self._l = np.empty(n + m)
+        self._u = np.empty(n + m)
+        self.eps = eps
+        self._solver = None
+        self._P_template, self._A_template = P, A
+
+    def _scaled(self, p: QPProblem):
+        D = self.D
+        n = p.n
+        H = p.H * np.outer(D, D)
+        g = p.g * D
+        self._Afull[n:] = p.A * D
+        self._l[:n], self._u[:n] = p.lb / D, p.ub / D
+        self._l[n:], self._u[n:] = p.l, p.u
+        return H, g
+
+    def solve(self, p: QPProblem) -> Solution:
+        H, g = self._scaled(p)
+        Px = H[self._P_rows, self._P_cols]
+        Ax = self._Afull[self._A_rows, self._A_cols]
+        t0 = time.perf_counter()
+        if self._solver is None:
+            P = self._P_template.copy()
+            P.data = Px
+            A = self._A_template.copy()
+            A.data = Ax
+            self._solver = self._osqp.OSQP()
+            self._solver.setup(
+                P, g, A, self._l, self._u, eps_abs=self.eps, eps_rel=self.eps, verbose=False,
+                polishing=False, max_iter=4000, adaptive_rho=True,
+            )
+        else:
+            self._solver.update(q=g, l=self._l, u=self._u, Px=Px, Ax=Ax)
+        res = self._solver.solve()
+        elapsed = time.perf_counter() - t0
+        status = res.info.status_val
+        if status != self._osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(res.x)):
+            raise NoSolution(f"osqp status {res.info.status}")
+        return Solution(np.asarray(res.x) * self.D, elapsed, int(res.info.iter))
+
+
+def _csc_coordinates(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) of every stored entry of a CSC matrix, in its data order."""
+    cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
+    return M.indices.copy(), cols
+
+
+def make_solver(name: str, layout: QPLayout, scale: np.ndarray | None = None, eps: float = 1e-5):
+    if name == "daqp":
+        return DaqpSolver(layout)
+    if name == "osqp":
+        return OsqpSolver(layout, scale=scale, eps=eps)
+    raise ValueError(f"unknown solver {name!r}")

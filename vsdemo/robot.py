@@ -1,0 +1,243 @@
+"""The robot description: one processed URDF for both pinocchio and PyBullet.
+
+Processing (done once, cached by content hash):
+- ``package://`` mesh paths become absolute, so both tools find the meshes;
+- every link without an ``<inertial>`` (or with zero mass) gets a tiny one (1e-4 kg, 1e-8 kg m^2)
+  at its origin: PyBullet would give such links 1 kg (JVRC-1: 77.4 kg instead of 62.4 kg), and a
+  zero-mass root would become a fixed base; the tiny inertial keeps both tools on the same masses;
+- the feet's collision meshes become box soles (``sole`` in the robot config).
+
+The controller's model is the pinocchio free-flyer model reduced by the locked joints (fingers).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .config import ConfigError, RobotConfig, load_robot_config
+
+TINY_MASS_KG = 1e-4
+TINY_INERTIA = 1e-8
+
+
+def source_urdf(cfg: RobotConfig) -> tuple[Path, Path]:
+    """(URDF file, directory that ``package://<pkg>/`` stands for)."""
+    try:
+        module = importlib.import_module(cfg.urdf_package)
+    except ImportError:
+        raise ConfigError(
+            f"robot {cfg.name}: Python package {cfg.urdf_package!r} is not installed "
+            "(pip install -r requirements.txt)"
+        ) from None
+    urdf = Path(getattr(module, cfg.urdf_attribute))
+    if cfg.mesh_package_dirs_from != "package_parent":
+        raise ConfigError(f"robots/{cfg.name}.mesh_package_dirs_from: must be package_parent")
+    return urdf, Path(module.__file__).resolve().parent.parent
+
+
+def process_urdf_text(text: str, cfg: RobotConfig, package_root: Path) -> str:
+    """The processed URDF (see module docstring) as a string."""
+    text = text.replace("package://", str(package_root) + os.sep)
+    root = ET.fromstring(text)
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        mass = inertial.find("mass") if inertial is not None else None
+        if mass is None or float(mass.get("value", "0")) <= 0.0:
+            if inertial is not None:
+                link.remove(inertial)
+            link.insert(0, _tiny_inertial())
+    feet = set(cfg.feet.values())
+    for link in root.iter("link"):
+        if link.get("name") in feet:
+            for collision in link.findall("collision"):
+                link.remove(collision)
+            link.append(_sole_collision(cfg))
+    # <sensor> elements are not URDF; both parsers ignore them, drop them to keep the file lean.
+    for sensor in root.findall("sensor"):
+        root.remove(sensor)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _tiny_inertial() -> ET.Element:
+    inertial = ET.Element("inertial")
+    ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=repr(TINY_MASS_KG))
+    i = repr(TINY_INERTIA)
+    ET.SubElement(inertial, "inertia", ixx=i, iyy=i, izz=i, ixy="0", ixz="0", iyz="0")
+    return inertial
+
+
+def _sole_collision(cfg: RobotConfig) -> ET.Element:
+    s = cfg.sole
+    cx, cy, cz = s.center_in_ankle_m
+    collision = ET.Element("collision", name="sole")
+    ET.SubElement(collision, "origin", xyz=f"{cx} {cy} {cz + s.thickness_m / 2}", rpy="0 0 0")
+    geometry = ET.SubElement(collision, "geometry")
+    size = f"{2 * s.half_length_m} {2 * s.half_width_m} {s.thickness_m}"
+    ET.SubElement(geometry, "box", size=size)
+    return collision
+
+
+def processed_urdf_path(cfg: RobotConfig) -> Path:
+    """Write (once) and return the processed URDF, named by the hash of its content."""
+    urdf, package_root = source_urdf(cfg)
+    text = process_urdf_text(urdf.read_text(), cfg, package_root)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:12]
+    out_dir = Path(tempfile.gettempdir()) / "vsdemo-urdf"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{cfg.name}-{digest}.urdf"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)  # atomic: concurrent processes never read a half-written file
+    return path
+
+
+@dataclass
+class ContactPoints:
+    """The four sole corners of one foot, in the ankle link frame (rows), and that link."""
+
+    frame: str
+    frame_id: int
+    corners_in_frame: np.ndarray  # (4, 3)
+
+
+@dataclass
+class Robot:
+    """The controller's reduced pinocchio model and the robot's facts from its config."""
+
+    cfg: RobotConfig
+    urdf_path: Path
+    model: pin.Model
+    joint_names: list[str]          # actuated joints of the reduced model, in v order (after base)
+    q_lower: np.ndarray             # (n_joints,) [rad]
+    q_upper: np.ndarray
+    v_max: np.ndarray               # [rad/s]
+    tau_max: np.ndarray             # [N m]
+    contacts: dict[str, ContactPoints]
+    camera_frame_id: int
+    hand_frame_ids: dict[str, int]
+    torso_frame_id: int
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def n_joints(self) -> int:
+        return self.model.nv - 6
+
+    @property
+    def mass(self) -> float:
+        return float(sum(inertia.mass for inertia in self.model.inertias))
+
+    def frame_id(self, name: str) -> int:
+        if not self.model.existFrame(name):
+            raise ConfigError(f"robot {self.cfg.name}: no frame named {name!r}")
+        return self.model.getFrameId(name)
+
+    def joint_index_v(self, name: str) -> int:
+        """Index of joint ``name`` in the velocity vector v (base included)."""
+        return self.model.joints[self.model.getJointId(name)].idx_v
+
+    def neutral_half_sitting(self) -> np.ndarray:
+        """Half-sitting with both soles flat and on the ground plane z = 0, base at x = y = 0."""
+        q = pin.neutral(self.model)
+        for name, angle in self.cfg.half_sitting.items():
+            if not self.model.existJointName(name):
+                raise ConfigError(f"robots/{self.cfg.name}.half_sitting: unknown joint {name!r}")
+            q[self.model.joints[self.model.getJointId(name)].idx_q] = angle
+        q = self._flatten_feet(q)
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, q)
+        lowest = min(
+            (data.oMf[c.frame_id].act(corner)[2] for c in self.contacts.values() for corner in c.corners_in_frame)
+        )
+        q[2] -= lowest
+        return q
+
+    def _flatten_feet(self, q: np.ndarray) -> np.ndarray:
+        """Newton steps on [ankle roll, ankle pitch] of each foot so that its sole is level."""
+        data = self.model.createData()
+        for foot, (roll_joint, pitch_joint) in self.cfg.flatten_feet_joints.items():
+            fid = self.contacts[foot].frame_id
+            idx = [self.model.joints[self.model.getJointId(j)].idx_q for j in (roll_joint, pitch_joint)]
+            for _ in range(5):
+                pin.framesForwardKinematics(self.model, data, q)
+                R = data.oMf[fid].rotation
+                tilt = np.array([R[2, 1], -R[2, 0]])  # ~ (roll, pitch) of the sole for small angles
+                if np.max(np.abs(tilt)) < 1e-12:
+                    break
+                # d(tilt)/d(angles) by finite differences: two joints, cheap, done once at load.
+                jac = np.zeros((2, 2))
+                for k, i in enumerate(idx):
+                    dq = q.copy()
+                    dq[i] += 1e-7
+                    pin.framesForwardKinematics(self.model, data, dq)
+                    Rd = data.oMf[fid].rotation
+                    jac[:, k] = (np.array([Rd[2, 1], -Rd[2, 0]]) - tilt) / 1e-7
+                q[idx] -= np.linalg.solve(jac, tilt)
+        return q
+
+
+def build_full_model(urdf_path: Path) -> pin.Model:
+    return pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+
+
+def load_robot(name: str) -> Robot:
+    cfg = load_robot_config(name)
+    urdf_path = processed_urdf_path(cfg)
+    full = build_full_model(urdf_path)
+    for joint in cfg.locked_joints:
+        if not full.existJointName(joint):
+            raise ConfigError(f"robots/{name}.locked_joints: unknown joint {joint!r}")
+    locked_ids = [full.getJointId(j) for j in cfg.locked_joints]
+    model = pin.buildReducedModel(full, locked_ids, pin.neutral(full))
+
+    joint_names = [model.names[j] for j in range(2, model.njoints)]  # 0 universe, 1 root
+    q_lower = model.lowerPositionLimit[7:].copy()
+    q_upper = model.upperPositionLimit[7:].copy()
+    v_max = model.velocityLimit[6:].copy() * cfg.velocity_limit_scale
+    tau_max = model.effortLimit[6:].copy() * cfg.torque_limit_scale
+    for joint, limit in cfg.torque_limits_Nm.items():
+        if joint not in joint_names:
+            raise ConfigError(f"robots/{name}.torque_limits_Nm: unknown joint {joint!r}")
+        tau_max[joint_names.index(joint)] = limit
+
+    def frame_id(link: str, field: str) -> int:
+        if not model.existFrame(link):
+            raise ConfigError(f"robots/{name}.{field}: no frame named {link!r}")
+        return model.getFrameId(link)
+
+    s = cfg.sole
+    cx, cy, cz = s.center_in_ankle_m
+    corners = np.array(
+        [[cx + sx * s.half_length_m, cy + sy * s.half_width_m, cz] for sx in (1, -1) for sy in (1, -1)]
+    )
+    contacts = {
+        foot: ContactPoints(link, frame_id(link, "feet"), corners.copy()) for foot, link in cfg.feet.items()
+    }
+    robot = Robot(
+        cfg=cfg,
+        urdf_path=urdf_path,
+        model=model,
+        joint_names=joint_names,
+        q_lower=q_lower,
+        q_upper=q_upper,
+        v_max=v_max,
+        tau_max=tau_max,
+        contacts=contacts,
+        camera_frame_id=frame_id(cfg.camera_frame, "camera_frame"),
+        hand_frame_ids={hand: frame_id(link, "hands") for hand, link in cfg.hands.items()},
+        torso_frame_id=frame_id(cfg.torso_link, "torso_link"),
+    )
+    return robot

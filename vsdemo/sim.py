@@ -1,0 +1,248 @@
+"""The PyBullet world: ground, the free-floating robot, stepping and the command interface.
+
+What the controller may read from here is what a real robot has: joint encoders (q, qd), foot
+contact forces (as force sensors would give), and the base pose and twist. The base state is
+PyBullet's own: it STANDS IN for an IMU + kinematic state estimator (an approximation: a real
+estimator drifts and lags). Everything else (contacts positions of other bodies, the true CoM)
+is ground truth for the recorder and the tests, never for the controller.
+
+Command interfaces (``sim.command``):
+- ``torque``: joint torques from the QP (inverse dynamics with the QP's contact forces);
+- ``position``: joint position/velocity references (the QP's qdd integrated) tracked by
+  PyBullet's joint servos, as HRP-4 and Romeo are driven.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+import pybullet
+
+from .config import RunConfig
+from .robot import Robot
+
+
+@dataclass
+class SimState:
+    """One reading of the robot's sensors, in pinocchio's layout."""
+
+    t: float
+    q: np.ndarray                 # (nq,) base position, base quaternion (x, y, z, w), joints
+    v: np.ndarray                 # (nv,) base linear, angular velocity in the BASE frame, joints
+    foot_forces_N: dict[str, np.ndarray] = field(default_factory=dict)  # world frame, per foot
+
+
+class Simulation:
+    def __init__(self, robot: Robot, cfg: RunConfig, q0: np.ndarray):
+        self.robot = robot
+        self.cfg = cfg
+        self.dt = cfg.sim.dt_control_s
+        self.substeps = cfg.sim.physics_substeps
+        self._physics_steps = 0
+        self.client = pybullet.connect(pybullet.DIRECT)
+        p = self._p = _Client(self.client)
+        p.setGravity(0, 0, -9.81)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=self.dt / self.substeps, numSolverIterations=cfg.sim.solver_iterations
+        )
+        self.ground = self._make_ground()
+        base_pos, base_quat = q0[:3], q0[3:7]
+        self.body = p.loadURDF(
+            str(robot.urdf_path),
+            basePosition=base_pos.tolist(),
+            baseOrientation=base_quat.tolist(),
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+        )
+        self.link_index = {p.getBodyInfo(self.body)[0].decode(): -1}
+        self.joint_index: dict[str, int] = {}
+        for i in range(p.getNumJoints(self.body)):
+            info = p.getJointInfo(self.body, i)
+            self.joint_index[info[1].decode()] = i
+            self.link_index[info[12].decode()] = i
+        self.joint_ids = [self.joint_index[name] for name in robot.joint_names]
+        self.locked_ids = [self.joint_index[name] for name in robot.cfg.locked_joints]
+        self.foot_link_ids = {foot: self.link_index[c.frame] for foot, c in robot.contacts.items()}
+        self.torso_link_id = self.link_index[robot.cfg.torso_link]
+        for link in self.foot_link_ids.values():
+            p.changeDynamics(self.body, link, lateralFriction=cfg.sim.ground_friction)
+        # PyBullet reports the base's inertial frame; keep its offset to return the link frame.
+        dyn = p.getDynamicsInfo(self.body, -1)
+        self._T_link_inertial = pin.XYZQUATToSE3(np.r_[dyn[3], dyn[4]])
+        self._all_links = list(range(p.getNumJoints(self.body)))
+        self._link_masses = np.array([p.getDynamicsInfo(self.body, i)[0] for i in [-1, *self._all_links]])
+        self.reset(q0)
+        self._external_force: tuple[np.ndarray, float] | None = None  # (force_N, until_t)
+
+    # ------------------------------------------------------------------ world
+
+    def _make_ground(self) -> int:
+        p = self._p
+        collision = p.createCollisionShape(pybullet.GEOM_PLANE)
+        visual = p.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=[20, 20, 0.001], rgbaColor=[0.55, 0.57, 0.6, 1]
+        )
+        ground = p.createMultiBody(0, collision, visual, basePosition=[0, 0, 0])
+        p.changeDynamics(ground, -1, lateralFriction=self.cfg.sim.ground_friction)
+        return ground
+
+    def reset(self, q0: np.ndarray) -> None:
+        """Put the robot at configuration q0 at rest, and set up the motors for the command mode."""
+        p = self._p
+        p.resetBasePositionAndOrientation(self.body, q0[:3].tolist(), q0[3:7].tolist())
+        p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
+        for jid, angle in zip(self.joint_ids, q0[7:]):
+            p.resetJointState(self.body, jid, float(angle), 0.0)
+        for jid in self.locked_ids:
+            p.resetJointState(self.body, jid, 0.0, 0.0)
+        n = len(self.joint_ids)
+        if self.cfg.sim.command == "torque":
+            # The default velocity motors must be off or they fight the torques.
+            p.setJointMotorControlArray(
+                self.body, self.joint_ids, pybullet.VELOCITY_CONTROL, forces=[0.0] * n
+            )
+        # Locked joints (fingers) are held by stiff servos in both modes: rigid in the model.
+        p.setJointMotorControlArray(
+            self.body, self.locked_ids, pybullet.POSITION_CONTROL,
+            targetPositions=[0.0] * len(self.locked_ids), forces=[5.0] * len(self.locked_ids),
+        )
+        self._physics_steps = 0
+
+    @property
+    def t(self) -> float:
+        """Simulated time [s], counted in physics steps (no drift from summing floats)."""
+        return self._physics_steps * self.dt / self.substeps
+
+    # ------------------------------------------------------------------ sensors
+
+    def read_state(self) -> SimState:
+        p = self._p
+        pos, quat = p.getBasePositionAndOrientation(self.body)
+        lin_world, ang_world = p.getBaseVelocity(self.body)
+        T_world_inertial = pin.XYZQUATToSE3(np.concatenate([pos, quat]))
+        T_world_base = T_world_inertial * self._T_link_inertial.inverse()
+        R = T_world_base.rotation
+        omega_world = np.asarray(ang_world)
+        # Velocity of the base link origin from that of the inertial frame origin.
+        v_origin_world = np.asarray(lin_world) + np.cross(
+            omega_world, T_world_base.translation - T_world_inertial.translation
+        )
+        joint_states = p.getJointStates(self.body, self.joint_ids)
+        q = np.empty(self.robot.model.nq)
+        v = np.empty(self.robot.model.nv)
+        q[:7] = pin.SE3ToXYZQUAT(T_world_base)
+        q[7:] = [s[0] for s in joint_states]
+        v[:3] = R.T @ v_origin_world
+        v[3:6] = R.T @ omega_world
+        v[6:] = [s[1] for s in joint_states]
+        return SimState(self.t, q, v, self.foot_forces())
+
+    def foot_forces(self) -> dict[str, np.ndarray]:
+        """Total contact force on each foot from the ground, world frame [N] (force sensors)."""
+        forces = {foot: np.zeros(3) for foot in self.foot_link_ids}
+        link_to_foot = {link: foot for foot, link in self.foot_link_ids.items()}
+        for c in self._p.getContactPoints(bodyA=self.body, bodyB=self.ground):
+            foot = link_to_foot.get(c[3])
+            if foot is None:
+                continue
+            # Contact normal c[7] points from B (ground) to A (robot); friction directions c[11], c[13].
+            forces[foot] += (
+                c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
+            )
+        return forces
+
+    # ------------------------------------------------------------------ ground truth (recorder, tests)
+
+    def links_touching_ground(self) -> set[int]:
+        return {c[3] for c in self._p.getContactPoints(bodyA=self.body, bodyB=self.ground)}
+
+    def non_foot_ground_contact(self) -> bool:
+        return bool(self.links_touching_ground() - set(self.foot_link_ids.values()))
+
+    def link_placement(self, link_id: int) -> pin.SE3:
+        """World pose of a link's URDF frame (ground truth)."""
+        if link_id == -1:
+            pos, quat = self._p.getBasePositionAndOrientation(self.body)
+            return pin.XYZQUATToSE3(np.concatenate([pos, quat])) * self._T_link_inertial.inverse()
+        state = self._p.getLinkState(self.body, link_id, computeForwardKinematics=1)
+        return pin.XYZQUATToSE3(np.concatenate([state[4], state[5]]))
+
+    def sole_centers(self) -> dict[str, np.ndarray]:
+        """World position of each sole's bottom-face centre (ground truth: slip metric)."""
+        centre = np.asarray(self.robot.cfg.sole.center_in_ankle_m)
+        return {foot: self.link_placement(link).act(centre) for foot, link in self.foot_link_ids.items()}
+
+    def sole_corner_positions_in_contact(self) -> np.ndarray:
+        """(k, 3) world positions of the sole corners of the feet touching the ground."""
+        touching = self.links_touching_ground()
+        points = []
+        for foot, link in self.foot_link_ids.items():
+            if link in touching:
+                T = self.link_placement(link)
+                points.extend(T.act(c) for c in self.robot.contacts[foot].corners_in_frame)
+        return np.array(points).reshape(-1, 3)
+
+    def com_position(self) -> np.ndarray:
+        """The simulated robot's true centre of mass [m] (ground truth, for tests/metrics)."""
+        base_com = self._p.getBasePositionAndOrientation(self.body)[0]
+        link_coms = [s[0] for s in self._p.getLinkStates(self.body, self._all_links, computeForwardKinematics=1)]
+        return self._link_masses @ np.array([base_com, *link_coms]) / self._link_masses.sum()
+
+    def total_mass(self) -> float:
+        return float(self._link_masses.sum())
+
+    # ------------------------------------------------------------------ actuation
+
+    def apply_torques(self, tau_Nm: np.ndarray) -> None:
+        self._p.setJointMotorControlArray(
+            self.body, self.joint_ids, pybullet.TORQUE_CONTROL, forces=tau_Nm.tolist()
+        )
+
+    def apply_joint_references(self, q_ref: np.ndarray, v_ref: np.ndarray) -> None:
+        n = len(self.joint_ids)
+        self._p.setJointMotorControlArray(
+            self.body, self.joint_ids, pybullet.POSITION_CONTROL,
+            targetPositions=q_ref.tolist(), targetVelocities=v_ref.tolist(),
+            positionGains=[self.robot.cfg.position_gain] * n,
+            velocityGains=[self.robot.cfg.velocity_gain] * n,
+            forces=self.robot.tau_max.tolist(),
+        )
+
+    def push(self, force_N: np.ndarray, duration_s: float) -> None:
+        """Apply a force at the torso's centre of mass for ``duration_s`` (world frame)."""
+        self._external_force = (np.asarray(force_N, dtype=float), self.t + duration_s)
+
+    def step(self) -> None:
+        """Advance one control period (``physics_substeps`` physics steps)."""
+        for _ in range(self.substeps):
+            if self._external_force is not None:
+                force, until = self._external_force
+                if self.t < until - 1e-9:
+                    pos = self._p.getLinkState(self.body, self.torso_link_id)[0]
+                    self._p.applyExternalForce(
+                        self.body, self.torso_link_id, force.tolist(), pos, pybullet.WORLD_FRAME
+                    )
+                else:
+                    self._external_force = None
+            self._p.stepSimulation()
+            self._physics_steps += 1
+
+    def close(self) -> None:
+        if pybullet.isConnected(self.client):
+            pybullet.disconnect(self.client)
+
+
+class _Client:
+    """Binds every pybullet call to one physics client (several worlds may coexist)."""
+
+    def __init__(self, client: int):
+        self._client = client
+
+    def __getattr__(self, name):
+        fn = getattr(pybullet, name)
+
+        def bound(*args, **kwargs):
+            return fn(*args, physicsClientId=self._client, **kwargs)
+
+        return bound

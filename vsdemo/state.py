@@ -1,0 +1,94 @@
+"""RobotState: the pinocchio quantities of one control tick, computed once, read-only after.
+
+Conventions (pinocchio's): v = [base linear, base angular (both in the BASE frame), joints].
+A frame's Jacobian in the LOCAL frame maps v to the frame's twist [v; w] in its own frame; in
+LOCAL_WORLD_ALIGNED, to the velocity of its origin and its angular velocity, both in world axes.
+"Drift" is the frame/CoM acceleration at zero joint acceleration (the J̇ q̇ term). For a frame in
+LOCAL it is pinocchio's *spatial* acceleration (no ω × v term), which is what eq. 8/14 need; the
+classical acceleration of a point (LOCAL_WORLD_ALIGNED) includes ω × v and is what contact points
+and the CoM need.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .robot import Robot
+
+LOCAL = pin.ReferenceFrame.LOCAL
+WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class RobotState:
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        nv = robot.nv
+        self.q = pin.neutral(self.model)
+        self.v = np.zeros(nv)
+        self._zero = np.zeros(nv)
+        self.M = np.zeros((nv, nv))
+        self.h = np.zeros(nv)
+        self.com = np.zeros(3)
+        self.com_velocity = np.zeros(3)
+        self.com_drift = np.zeros(3)
+        self.J_com = np.zeros((3, nv))
+        self.t = 0.0
+
+    def update(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
+        """All per-tick pinocchio work, in one place (eq. 6 terms for every task)."""
+        model, data = self.model, self.data
+        self.q, self.v, self.t = q, v, t
+        # Positions, velocities and drift accelerations (qdd = 0) of every joint.
+        pin.forwardKinematics(model, data, q, v, self._zero)
+        pin.updateFramePlacements(model, data)
+        pin.computeJointJacobians(model, data, q)
+        pin.crba(model, data, q)
+        M = data.M
+        self.M[:] = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle only
+        self.h[:] = pin.nonLinearEffects(model, data, q, v)
+        # CoM with v and qdd = 0: position, velocity and drift acceleration.
+        pin.centerOfMass(model, data, q, v, self._zero, False)
+        self.com[:] = data.com[0]
+        self.com_velocity[:] = data.vcom[0]
+        self.com_drift[:] = data.acom[0]
+        self.J_com[:] = pin.jacobianCenterOfMass(model, data, q, False)
+
+    # -------------------------------------------------------------- frames
+
+    def placement(self, frame_id: int) -> pin.SE3:
+        return self.data.oMf[frame_id]
+
+    def jacobian(self, frame_id: int, ref=LOCAL) -> np.ndarray:
+        """(6, nv) frame Jacobian, [linear; angular] rows."""
+        return pin.getFrameJacobian(self.model, self.data, frame_id, ref)
+
+    def twist(self, frame_id: int, ref=LOCAL) -> np.ndarray:
+        return pin.getFrameVelocity(self.model, self.data, frame_id, ref).vector
+
+    def spatial_drift(self, frame_id: int, ref=LOCAL) -> np.ndarray:
+        """J̇ q̇ as pinocchio's spatial acceleration at qdd = 0 (eq. 8's Jp-dot qd)."""
+        return pin.getFrameAcceleration(self.model, self.data, frame_id, ref).vector
+
+    def classical_drift(self, frame_id: int, ref=WORLD_ALIGNED) -> np.ndarray:
+        """J̇ q̇ as the classical acceleration of the frame origin (includes ω × v)."""
+        return pin.getFrameClassicalAcceleration(self.model, self.data, frame_id, ref).vector
+
+    def point_jacobian_world(self, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
+        """(3, nv) Jacobian of the world velocity of a point fixed in a frame."""
+        J = self.jacobian(frame_id, WORLD_ALIGNED)
+        r = self.data.oMf[frame_id].rotation @ p_frame
+        return J[:3] - _skew(r) @ J[3:]
+
+    def point_drift_world(self, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
+        """Classical acceleration of a point fixed in a frame at qdd = 0, world axes."""
+        a = self.classical_drift(frame_id)
+        w = self.twist(frame_id, WORLD_ALIGNED)[3:]
+        r = self.data.oMf[frame_id].rotation @ p_frame
+        return a[:3] + np.cross(a[3:], r) + np.cross(w, np.cross(w, r))
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])

@@ -1,0 +1,44 @@
+"""Small regularizers that make the QP strictly convex and its solution unique."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..qp import Objective
+from ..state import RobotState
+from .base import Task
+
+
+class AccelerationRegularization(Task):
+    """``w/2 ‖q̈‖²``: keeps H positive definite in directions no task sees."""
+
+    name = "qdd_regularization"
+
+    def __init__(self, weight: float, cols: slice, nv: int):
+        super().__init__(weight, cols)
+        self._J = np.eye(nv)
+        self._r = np.zeros(nv)
+
+    def objective(self, state: RobotState) -> Objective:
+        return Objective(self.name, self._J, self._r, self.weight, self.cols)
+
+
+class ForceRegularization(Task):
+    """``w/2 ‖f − f_ref‖²`` with f_ref the robot's weight shared by the loaded contact points."""
+
+    name = "force_regularization"
+
+    def __init__(self, weight: float, cols: slice, n_points: int, weight_N: float):
+        super().__init__(weight, cols)
+        self._J = np.eye(3 * n_points)
+        self.f_ref = np.zeros(3 * n_points)
+        self.f_ref[2::3] = weight_N / n_points
+
+    def set_loaded_points(self, loaded: np.ndarray, weight_N: float) -> None:
+        """Share the weight among the points flagged in ``loaded`` (bool per point)."""
+        self.f_ref[:] = 0.0
+        if loaded.any():
+            self.f_ref[2::3][loaded] = weight_N / loaded.sum()
+
+    def objective(self, state: RobotState) -> Objective:
+        return Objective(self.name, self._J, self.f_ref, self.weight, self.cols)
