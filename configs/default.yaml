@@ -36,7 +36,8 @@ controller:
     friction_coefficient: 0.5        # μ of the linearized cones (below the simulator's, for margin)
     min_normal_force_N: 1.0          # per sole corner: unilateral, and keeps every corner loaded
     foot_acceleration_damping: 20.0  # contacting feet: J q̈ + J̇q̇ = −k J q̇ [1/s]
-    force_regularization_weight: 1.0e-3  # pulls the forces toward an even share of the weight
+    force_regularization_weight: 1.0e-6  # pulls forces toward an even share of the weight; tiny, or
+                                     # it trades posture for evenness (eq. 33: lowest priority)
   joint_limits:
     interactive_fraction: 0.1        # damper starts this fraction of the range from a limit
     safety_fraction: 0.01            # ... and stops the joint this fraction from it

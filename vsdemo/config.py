@@ -242,6 +242,11 @@ def _convert(tp: Any, value: Any, path: str):
             raise ConfigError(f"{path}: must be an integer, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads 1e-5 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path}: must be a number, got {value!r}")
         value = float(value)
@@ -272,13 +277,17 @@ def _check_range(field: dataclasses.Field, value: Any, path: str) -> None:
     if not meta or not isinstance(value, (int, float)):
         return
     lo, hi, lo_open = meta["lo"], meta["hi"], meta["lo_open"]
-    if lo is not None and (value <= lo if lo_open else value < lo):
-        op = ">" if lo_open else ">="
-        rng = f"{op} {lo}" + (f" and <= {hi}" if hi is not None else "")
-        raise ConfigError(f"{path}: must be {rng}, got {value!r}")
-    if hi is not None and value > hi:
-        rng = (f"in ({lo}, {hi}]" if lo_open else f"in [{lo}, {hi}]") if lo is not None else f"<= {hi}"
-        raise ConfigError(f"{path}: must be {rng}, got {value!r}")
+    below = lo is not None and (value <= lo if lo_open else value < lo)
+    above = hi is not None and value > hi
+    if not (below or above):
+        return
+    if lo is not None and hi is not None:
+        allowed = f"in {'(' if lo_open else '['}{lo}, {hi}]"
+    elif lo is not None:
+        allowed = f"{'>' if lo_open else '>='} {lo}"
+    else:
+        allowed = f"<= {hi}"
+    raise ConfigError(f"{path}: must be {allowed}, got {value!r}")
 
 
 def _check_relations(cfg: RunConfig) -> None:

@@ -218,7 +218,7 @@ class OsqpSolver:
             )
         else:
             self._solver.update(q=g, l=self._l, u=self._u, Px=Px, Ax=Ax)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         elapsed = time.perf_counter() - t0
         status = res.info.status_val
         if status != self._osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(res.x)):

@@ -66,7 +66,9 @@ class Simulation:
         self.foot_link_ids = {foot: self.link_index[c.frame] for foot, c in robot.contacts.items()}
         self.torso_link_id = self.link_index[robot.cfg.torso_link]
         for link in self.foot_link_ids.values():
-            p.changeDynamics(self.body, link, lateralFriction=cfg.sim.ground_friction)
+            # Friction anchors stop the slow creep of PyBullet's iterative friction under a
+            # standing load (4.3 mm in 8 s without, 0.7 mm with, at 10 solver iterations).
+            p.changeDynamics(self.body, link, lateralFriction=cfg.sim.ground_friction, frictionAnchor=1)
         # PyBullet reports the base's inertial frame; keep its offset to return the link frame.
         dyn = p.getDynamicsInfo(self.body, -1)
         self._T_link_inertial = pin.XYZQUATToSE3(np.r_[dyn[3], dyn[4]])

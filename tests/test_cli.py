@@ -1,0 +1,94 @@
+"""The command line: bad input is one line on stderr and exit code 2, never a traceback."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vsdemo.config import ConfigError, load_run_config
+
+APP = Path(__file__).resolve().parent.parent / "app.py"
+
+
+def run_app(*args, cwd=None):
+    return subprocess.run([sys.executable, str(APP), *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+BAD_INPUTS = [
+    (["--headless", "--scenario", "nope", "--out", "{tmp}/o"], "unknown scenario 'nope'"),
+    (["--headless", "--set", "controller.foo=1", "--out", "{tmp}/o"], "controller.foo: unknown config field"),
+    (["--headless", "--set", "controller.com.kp=abc", "--out", "{tmp}/o"], "controller.com.kp: must be a number"),
+    (["--headless", "--set", "controller.com.kp=-1", "--out", "{tmp}/o"], "controller.com.kp: must be >= 0.0"),
+    (["--headless", "--set", "sim.command=velocity", "--out", "{tmp}/o"], "sim.command: must be one of torque, position"),
+    (["--headless", "--set", "sim.physics_substeps=0", "--out", "{tmp}/o"], "sim.physics_substeps: must be in [1, 50]"),
+    (["--headless", "--set", "sim.physics_substeps=2.5", "--out", "{tmp}/o"], "sim.physics_substeps: must be an integer"),
+    (["--headless", "--set", "push.force_N=[1, 2]", "--out", "{tmp}/o"], "push.force_N: must be a list of 3 values"),
+    (["--headless", "--set", "controller.joint_limits.safety_fraction=0.2", "--out", "{tmp}/o"],
+     "safety_fraction: must be < interactive_fraction"),
+    (["--headless", "--set", "noequals", "--out", "{tmp}/o"], "expected FIELD=VALUE"),
+    (["--headless", "--config", "{tmp}/missing.yaml", "--out", "{tmp}/o"], "no such config file"),
+    (["--headless", "--scenario", "stand"], "--headless needs --out DIR"),
+    (["--headless", "--duration", "-3", "--out", "{tmp}/o"], "duration_s: must be > 0.0"),
+    (["--headless", "--robot", "nao", "--out", "{tmp}/o"], "unknown robot 'nao'"),
+    (["--headless", "--duration", "ten", "--out", "{tmp}/o"], "argument --duration: invalid float value"),
+    (["--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD_INPUTS, ids=[m for _, m in BAD_INPUTS])
+def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
+    r = run_app(*[a.replace("{tmp}", str(tmp_path)) for a in args])
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert message in lines[0]
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing written on bad input
+
+
+def test_bad_yaml_file_is_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller: [unclosed\n")
+    r = run_app("--headless", "--config", str(bad), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_non_empty_out_dir_is_never_overwritten(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    r = run_app("--headless", "--duration", "0.05", "--out", str(out))
+    assert r.returncode == 2 and "not empty" in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+def test_list_scenarios():
+    r = run_app("--list-scenarios")
+    assert r.returncode == 0
+    assert {"stand", "push"} <= set(r.stdout.split())
+
+
+def test_headless_run_writes_summary(tmp_path):
+    out = tmp_path / "deep" / "run"
+    r = run_app("--headless", "--scenario", "stand", "--duration", "0.5", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("complete", "fell", "sim_time_s", "wall_time_s", "realtime_factor", "tick_ms",
+                "qp_failures", "max_foot_slip_m"):
+        assert key in s
+    assert s["complete"] is True and s["fell"] is False
+    assert s["sim_time_s"] == pytest.approx(0.5)
+    assert isinstance(s["realtime_factor"], float) and s["realtime_factor"] > 0
+    assert set(s["tick_ms"]) >= {"median", "p99"}
+    assert (out / "config.yaml").is_file()
+    # The saved config repeats the run: it loads back to the same resolved config.
+    assert load_run_config(config_file=out / "config.yaml") == load_run_config("stand", assignments=["duration_s=0.5"])
+
+
+def test_set_overrides_and_yaml_numbers():
+    cfg = load_run_config("stand", assignments=["controller.com.kp=30", "controller.osqp_eps=1e-4"])
+    assert cfg.controller.com.kp == 30.0 and cfg.controller.osqp_eps == 1e-4
+    with pytest.raises(ConfigError, match="^controller.com.weight: must be a number"):
+        load_run_config("stand", assignments=["controller.com.weight=[1]"])

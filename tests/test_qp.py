@@ -1,0 +1,155 @@
+"""Each QP term, and the solution's consistency with the hard constraints."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from vsdemo.config import load_run_config
+from vsdemo.controller import WholeBodyController
+from vsdemo.qp import INF, Bounds, Constraint, NoSolution, Objective, QPLayout, make_solver
+
+
+def make_controller(robot, *sets):
+    cfg = load_run_config("stand", assignments=list(sets))
+    q0 = robot.neutral_half_sitting()
+    return WholeBodyController(robot, cfg.controller, cfg.sim.dt_control_s, q0), q0
+
+
+def perturbed_state(robot, q0, seed):
+    """Half-sitting with small joint offsets and random velocities (both feet still planted)."""
+    rng = np.random.default_rng(seed)
+    dq = np.zeros(robot.nv)
+    dq[6:] = 0.05 * rng.standard_normal(robot.n_joints)
+    q = pin.integrate(robot.model, q0, dq)
+    v = 0.2 * rng.standard_normal(robot.nv)
+    return q, v
+
+
+def test_fulfilled_tasks_ask_zero_acceleration(robot):
+    ctrl, q0 = make_controller(robot)
+    ctrl.build_problem(q0, np.zeros(robot.nv))
+    s = ctrl.state
+    for task in (ctrl.com_task, ctrl.base_task, ctrl.posture_task):
+        o = task.objective(s)
+        np.testing.assert_allclose(o.r, 0.0, atol=1e-12, err_msg=task.name)
+    # ... and the QP then keeps the robot still: q̈ ≈ 0, forces carry the weight.
+    cmd = ctrl.step(q0, np.zeros(robot.nv))
+    assert cmd.ok
+    assert np.max(np.abs(cmd.qdd)) < 1e-3
+    assert cmd.forces_N[2::3].sum() == pytest.approx(robot.mass * 9.81, rel=1e-6)
+
+
+def test_unfulfilled_task_asks_acceleration_toward_its_goal(robot):
+    ctrl, q0 = make_controller(robot)
+    ctrl.com_task.target_m = ctrl.com_task.target_m + np.array([0.0, 0.01, 0.0])
+    cmd = ctrl.step(q0, np.zeros(robot.nv))
+    J = ctrl.state.J_com
+    com_acc = J @ cmd.qdd + ctrl.state.com_drift
+    assert com_acc[1] > 0.05  # toward +y, the new goal (kp 20 × 1 cm = 0.2 m/s² asked)
+
+
+def test_objective_is_the_weighted_least_squares_sum(robot):
+    """H, g assembled from the tasks equal the expanded ½ Σ w ‖J x − r‖² (eq. 10, 32)."""
+    ctrl, q0 = make_controller(robot)
+    q, v = perturbed_state(robot, q0, 1)
+    problem, _ = ctrl.build_problem(q, v)
+    n = ctrl.n_variables
+    H, g, const = np.zeros((n, n)), np.zeros(n), 0.0
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal(n)
+    cost = 0.0
+    for task in ctrl.tasks:
+        o = task.objective(ctrl.state)
+        J = np.zeros((o.J.shape[0], n))
+        J[:, o.cols] = o.J
+        cost += 0.5 * o.weight * np.sum((J @ x - o.r) ** 2)
+        const += 0.5 * o.weight * o.r @ o.r
+    np.testing.assert_allclose(0.5 * x @ problem.H @ x + problem.g @ x + const, cost, rtol=1e-10)
+    np.testing.assert_allclose(problem.H, problem.H.T, atol=1e-12 * np.abs(problem.H).max())
+    assert np.linalg.eigvalsh(problem.H).min() > 0  # strictly convex (regularizers)
+
+
+@pytest.mark.parametrize("solver,tol", [("daqp", 1e-8), ("osqp", None)])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_solution_satisfies_hard_constraints(robot, solver, tol, seed):
+    """Dynamics rows, foot accelerations, friction cones, normal forces: to 1e-8 with DAQP; with
+    OSQP to its stated tolerance eps_abs + eps_rel · max(|Ax|, |z|) (scaled by 10 for OSQP's
+    internal Ruiz scaling, which measures residuals in its own units)."""
+    ctrl, q0 = make_controller(robot, f"controller.solver={solver}")
+    q, v = perturbed_state(robot, q0, seed)
+    for _ in range(3 if solver == "osqp" else 1):  # OSQP: the warm-started steady state
+        cmd = ctrl.step(q, v)
+    assert cmd.ok, ctrl.stats.last_failure
+    s, c = ctrl.state, ctrl.contacts
+    qdd, f = cmd.qdd, cmd.forces_N
+    dyn = s.M[:6] @ qdd + s.h[:6] - c.Jc[:, :6].T @ f
+    foot_rows = []
+    for foot in c.feet:
+        fid = robot.contacts[foot].frame_id
+        J = s.jacobian(fid)
+        foot_rows.append(J @ qdd + s.spatial_drift(fid) + ctrl.cfg.contacts.foot_acceleration_damping * (J @ v))
+    foot = np.concatenate(foot_rows)
+    F = f.reshape(-1, 3)
+    mu = ctrl.cfg.contacts.friction_coefficient
+    cone = np.concatenate([np.abs(F[:, 0]) - mu * F[:, 2], np.abs(F[:, 1]) - mu * F[:, 2]])
+    normal = ctrl.cfg.contacts.min_normal_force_N - F[:, 2]
+    if tol is None:
+        # OSQP stops at ‖Ax − z‖∞ ≤ eps_abs + eps_rel · max(‖Ax‖∞, ‖z‖∞) on its scaled problem;
+        # measured back in physical units, allow 10× that with the rows' magnitude (~mg).
+        eps = ctrl.cfg.osqp_eps
+        tol = 10 * (eps + eps * robot.mass * 9.81)
+    for name, residual in [("dynamics", np.abs(dyn)), ("feet", np.abs(foot)), ("cone", cone), ("normal", normal)]:
+        assert np.max(residual) < tol, (name, np.max(residual), tol)
+    tau = cmd.tau_Nm
+    assert np.all(np.abs(tau) <= robot.tau_max + 1e-6)
+
+
+def test_osqp_agrees_with_daqp(robot):
+    ctrl_d, q0 = make_controller(robot, "controller.solver=daqp")
+    ctrl_o, _ = make_controller(robot, "controller.solver=osqp")
+    q, v = perturbed_state(robot, q0, 4)
+    x_d = ctrl_d.step(q, v).qdd
+    for _ in range(3):
+        x_o = ctrl_o.step(q, v).qdd
+    assert np.max(np.abs(x_o - x_d)) < 1e-2
+
+
+def small_layout():
+    layout = QPLayout(2, [("row", 1)])
+    obj = Objective("o", np.eye(2), np.array([1.0, 1.0]), 1.0, slice(0, 2))
+    row = Constraint("row", np.array([[1.0, 1.0]]), np.array([-INF]), np.array([1.0]), slice(0, 2))
+    return layout, obj, row
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_small_qp_exact(solver):
+    layout, obj, row = small_layout()
+    p = layout.assemble([obj], [row], [])
+    x = make_solver(solver, layout).solve(p).x
+    np.testing.assert_allclose(x, [0.5, 0.5], atol=1e-4 if solver == "osqp" else 1e-10)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+def test_infeasible_problem_raises_no_solution(solver):
+    layout, obj, row = small_layout()
+    bounds = Bounds("b", np.array([2.0, 2.0]), np.array([3.0, 3.0]), slice(0, 2))  # x0+x1 ≥ 4 > 1
+    p = layout.assemble([obj], [row], [bounds])
+    with pytest.raises(NoSolution):
+        make_solver(solver, layout).solve(p)
+
+
+def test_failed_solve_falls_back_and_is_counted(robot, monkeypatch):
+    ctrl, q0 = make_controller(robot)
+    ok = ctrl.step(q0, np.zeros(robot.nv))
+
+    def fail(problem):
+        raise NoSolution("forced")
+
+    monkeypatch.setattr(ctrl.solver, "solve", fail)
+    v = np.zeros(robot.nv)
+    v[6:] = 0.1
+    cmd = ctrl.step(q0, v)
+    assert not cmd.ok and ctrl.stats.qp_failures == 1 and ctrl.stats.last_failure == "forced"
+    np.testing.assert_allclose(cmd.qdd[6:], -ctrl.cfg.fallback_damping * 0.1)
+    np.testing.assert_allclose(cmd.forces_N, ok.forces_N)  # the last valid forces
+    assert np.all(np.abs(cmd.tau_Nm) <= robot.tau_max)
