@@ -51,3 +51,31 @@ push:
   time_s: 2.0              # when [s]
   duration_s: 0.2          # for how long [s]
   force_N: [0.0, 60.0, 0.0]  # world frame [N]
+
+camera:                    # the robot's head camera (robot config: camera_frame), PyBullet CPU renderer
+  enabled: false
+  width_px: 320
+  height_px: 240
+  rate_hz: 30.0            # frames per second, independent of the control period
+  shadows: false           # shadows cost ~+60 % render time
+
+vision:
+  pixel_noise_std_px: 0.1  # Gaussian noise added to each detected image point [px] (seeded)
+  hold: predict            # between frames: predict the point with the camera's own motion | zoh
+
+target:                    # the red sphere the gaze follows (the paper's interactive marker)
+  enabled: false
+  radius_m: 0.05
+  start_m: [1.14, -0.03, 0.88]   # on the camera's optical axis, 1.2 m away, in half-sitting
+  moves: []                # [{t_s, position_m: [x, y, z], duration_s}], duration 0 = a step
+  hidden_intervals_s: []   # [[start, end], ...]: the target is hidden (moved out of sight)
+
+gaze:                      # IBVS image-point task (eq. 14) on the target, camera body
+  enabled: false
+  kp: 20.0
+  damping_ratio: 1.0
+  weight: 100.0            # below the CoM task, above posture (eq. 33)
+  desired_px: null         # [u, v] desired image point [px]; null = image centre
+  use_Le_dot: true         # include the L̇e Jp q̇ drift term (eq. 14)
+  fade_s: 0.2              # fade out/in time when the target is lost/found [s]
+  converged_below: 0.01    # ‖e‖∞ in normalized units counted as converged (metrics)

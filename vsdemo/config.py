@@ -132,6 +132,53 @@ class ControllerConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class CameraConfig:
+    enabled: bool
+    width_px: int = bounded(16, 4096)
+    height_px: int = bounded(16, 4096)
+    rate_hz: float = bounded(0.0, 1000.0, lo_open=True)
+    shadows: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class VisionConfig:
+    pixel_noise_std_px: float = bounded(0.0, 20.0)
+    hold: Literal["predict", "zoh"]
+
+
+@dataclasses.dataclass(frozen=True)
+class MoveConfig:
+    t_s: float = nonneg()
+    position_m: tuple[float, float, float]
+    duration_s: float = nonneg()
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetConfig:
+    enabled: bool
+    radius_m: float = bounded(0.005, 1.0)
+    start_m: tuple[float, float, float]
+    moves: list[MoveConfig]
+    hidden_intervals_s: list[tuple[float, float]]
+
+
+@dataclasses.dataclass(frozen=True)
+class GazeConfig:
+    enabled: bool
+    kp: float = nonneg()
+    damping_ratio: float = nonneg()
+    weight: float = nonneg()
+    desired_px: tuple[float, float] | None
+    use_Le_dot: bool
+    fade_s: float = nonneg()
+    converged_below: float = positive()   # ‖e‖∞ (normalized) counted as converged
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.damping_ratio * self.kp ** 0.5
+
+
+@dataclasses.dataclass(frozen=True)
 class PushConfig:
     enabled: bool
     time_s: float = nonneg()
@@ -148,6 +195,10 @@ class RunConfig:
     sim: SimConfig
     controller: ControllerConfig
     push: PushConfig
+    camera: CameraConfig
+    vision: VisionConfig
+    target: TargetConfig
+    gaze: GazeConfig
 
 
 # --------------------------------------------------------------------------- loading
@@ -298,6 +349,11 @@ def _check_relations(cfg: RunConfig) -> None:
             "controller.joint_limits.safety_fraction: must be < interactive_fraction "
             f"({jl.interactive_fraction}), got {jl.safety_fraction}"
         )
+    for i, (t0, t1) in enumerate(cfg.target.hidden_intervals_s):
+        if not 0 <= t0 < t1:
+            raise ConfigError(f"target.hidden_intervals_s[{i}]: need 0 <= start < end, got [{t0}, {t1}]")
+    if cfg.gaze.enabled and not (cfg.camera.enabled and cfg.target.enabled):
+        raise ConfigError("gaze.enabled: needs camera.enabled and target.enabled")
     lo, hi = cfg.sim.fall_base_height_band_m
     if lo >= hi:
         raise ConfigError(f"sim.fall_base_height_band_m: lower must be < upper, got [{lo}, {hi}]")

@@ -13,11 +13,20 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import pinocchio as pin
 
+from .camera import PinholeCamera
 from .config import RunConfig
 from .controller import Command, WholeBodyController
+from .perception import Perception
 from .robot import Robot, load_robot
 from .sim import Simulation, SimState
+from .targets import Move, TargetScript
+from .tasks.ibvs import ImagePointTask
+from .vision import ColorBlobDetector
+
+# Where a hidden target goes: under the floor, out of every view.
+HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)
 
 
 @dataclass
@@ -83,7 +92,7 @@ def _rotate_z_axis(quat_xyzw: np.ndarray) -> np.ndarray:
 
 
 class ClosedLoop:
-    """Simulator + controller + command interface for one run of a config."""
+    """Simulator + perception + controller + command interface for one run of a config."""
 
     def __init__(self, cfg: RunConfig, robot: Robot | None = None):
         self.cfg = cfg
@@ -100,18 +109,88 @@ class ClosedLoop:
         self.last_state: SimState | None = None
         self.last_command: Command | None = None
         self.wall_time_s = 0.0
+        self._build_vision()
+
+    def _build_vision(self) -> None:
+        cfg, robot = self.cfg, self.robot
+        self.camera: PinholeCamera | None = None
+        self.perception: Perception | None = None
+        self.target_script: TargetScript | None = None
+        self.gaze: ImagePointTask | None = None
+        self._camera_link = self.sim.link_index[robot.cfg.camera_frame]
+        if cfg.target.enabled:
+            t = cfg.target
+            self.target_script = TargetScript(t.start_m, [Move(m.t_s, m.position_m, m.duration_s) for m in t.moves])
+            self.sim.add_target(t.radius_m, t.start_m)
+        if cfg.camera.enabled:
+            c = cfg.camera
+            self.camera = PinholeCamera.from_horizontal_fov(
+                c.width_px, c.height_px, robot.cfg.camera_horizontal_fov_rad,
+                robot.cfg.camera_near_m, robot.cfg.camera_far_m,
+            )
+            detector = ColorBlobDetector(self.camera, cfg.target.radius_m)
+            self.perception = Perception(
+                self.camera, c.rate_hz, self.dt, detector, cfg.vision.pixel_noise_std_px, cfg.vision.hold, cfg.seed
+            )
+        if cfg.gaze.enabled:
+            g = cfg.gaze
+            u, v = g.desired_px if g.desired_px is not None else (self.camera.cx, self.camera.cy)
+            desired = tuple(float(c) for c in self.camera.pixel_to_normalized(u, v))
+            self.gaze = ImagePointTask(
+                "gaze", robot.camera_frame_id, g.kp, g.kd, g.weight, self.controller.qdd_cols,
+                robot.nv, desired, g.use_Le_dot, g.fade_s, self.dt,
+            )
+            self.controller.tasks.append(self.gaze)
 
     @property
     def t(self) -> float:
         return self.tick * self.dt
+
+    # ------------------------------------------------------------------ ground truth (metrics)
+
+    def true_camera_placement(self) -> pin.SE3:
+        return self.sim.link_placement(self._camera_link)
+
+    def target_hidden(self, t: float) -> bool:
+        return any(t0 <= t < t1 for t0, t1 in self.cfg.target.hidden_intervals_s)
+
+    def true_target_in_camera(self) -> np.ndarray:
+        """The target centre in the true camera frame [m] (ground truth, metrics only)."""
+        return self.true_camera_placement().actInv(self.sim.target_position())
+
+    # ------------------------------------------------------------------ one tick
+
+    def _move_target(self) -> None:
+        if self.target_script is None:
+            return
+        p = self.target_script.position(self.t)
+        if self.target_hidden(self.t):
+            p = HIDDEN_TARGET_POSITION_M
+        self.sim.move_target(p)
+
+    def _see(self) -> None:
+        """Camera frame if due (rendered from the true state), else predict the feature."""
+        if self.perception is None:
+            return
+        if self.perception.frame_due(self.tick):
+            image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
+            self.perception.process(image, self.t)
+        else:
+            # The camera twist from the controller's own model (previous tick's state).
+            s = self.controller.state
+            self.perception.between_frames(s.jacobian(self.robot.camera_frame_id) @ s.v)
+        if self.gaze is not None:
+            self.gaze.set_feature(self.perception.target)
 
     def step(self) -> None:
         t_wall = time.perf_counter()
         cfg = self.cfg
         if cfg.push.enabled and self.tick == round(cfg.push.time_s / self.dt):
             self.sim.push(np.array(cfg.push.force_N), cfg.push.duration_s)
+        self._move_target()
         state = self.sim.read_state()
         state.t = self.t
+        self._see()
         q, v = state.q, state.v
         if cfg.sim.command == "position":
             q, v = q.copy(), v.copy()

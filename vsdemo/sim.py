@@ -20,8 +20,11 @@ import numpy as np
 import pinocchio as pin
 import pybullet
 
+from .camera import PinholeCamera
 from .config import RunConfig
+from .render import CameraImage, render_camera
 from .robot import Robot
+from .vision import TARGET_RGBA
 
 
 @dataclass
@@ -92,7 +95,10 @@ class Simulation:
     def reset(self, q0: np.ndarray) -> None:
         """Put the robot at configuration q0 at rest, and set up the motors for the command mode."""
         p = self._p
-        p.resetBasePositionAndOrientation(self.body, q0[:3].tolist(), q0[3:7].tolist())
+        # PyBullet places the base's inertial frame: compose the link pose with its offset.
+        T_world_inertial = pin.XYZQUATToSE3(q0[:7]) * self._T_link_inertial
+        xyzquat = pin.SE3ToXYZQUAT(T_world_inertial)
+        p.resetBasePositionAndOrientation(self.body, xyzquat[:3].tolist(), xyzquat[3:].tolist())
         p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
         for jid, angle in zip(self.joint_ids, q0[7:]):
             p.resetJointState(self.body, jid, float(angle), 0.0)
@@ -193,6 +199,23 @@ class Simulation:
 
     def total_mass(self) -> float:
         return float(self._link_masses.sum())
+
+    # ------------------------------------------------------------------ scene objects, camera
+
+    def add_target(self, radius_m: float, position_m, rgba=TARGET_RGBA) -> int:
+        """A visual-only sphere (no mass, no collision): the target the camera looks at."""
+        visual = self._p.createVisualShape(pybullet.GEOM_SPHERE, radius=radius_m, rgbaColor=list(rgba))
+        self.target = self._p.createMultiBody(0, -1, visual, basePosition=list(position_m))
+        return self.target
+
+    def move_target(self, position_m) -> None:
+        self._p.resetBasePositionAndOrientation(self.target, list(position_m), [0, 0, 0, 1])
+
+    def target_position(self) -> np.ndarray:
+        return np.asarray(self._p.getBasePositionAndOrientation(self.target)[0])
+
+    def render(self, camera: PinholeCamera, T_world_camera: pin.SE3, shadows: bool = False) -> CameraImage:
+        return render_camera(self.client, camera, T_world_camera.homogeneous, shadow=shadows)
 
     # ------------------------------------------------------------------ actuation
 

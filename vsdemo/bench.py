@@ -1,0 +1,175 @@
+"""Benchmark: figures, not pass/fail. ``python -m vsdemo.bench [--quick] [--json FILE]``
+
+Sections (all in one process and one run, so ratios compare like with like):
+- tick:     controller tick (model update, QP assembly, solve) median and p99 on ``stand``, and
+            the headless real-time factor of the whole loop;
+- solvers:  DAQP vs OSQP on the same recorded states of a ``push`` run: solve time median/p99,
+            distance of q̈ to the exact (DAQP) optimum, failures;
+- balance:  both command interfaces: CoM error and foot slip standing, and the largest push
+            (sideways and forward, 0.2 s on the torso) survived.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from .config import load_run_config
+from .controller import WholeBodyController
+from .headless import run_headless
+from .loop import ClosedLoop
+from .qp import NoSolution, make_solver
+
+SUBSTEPS = {"torque": 1, "position": 5}
+
+
+def _stats_ms(seconds) -> dict:
+    a = np.asarray(seconds) * 1e3
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
+
+
+def bench_tick(duration_s: float) -> dict:
+    cfg = load_run_config("stand", assignments=[f"duration_s={duration_s}"])
+    loop = ClosedLoop(cfg)
+    n = round(duration_s / cfg.sim.dt_control_s)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        loop.step()
+    wall = time.perf_counter() - t0
+    timings = loop.controller.stats.timings
+    out = {
+        "tick_ms": _stats_ms([t.total_s for t in timings]),
+        "model_ms": _stats_ms([t.model_s for t in timings]),
+        "assembly_ms": _stats_ms([t.assembly_s for t in timings]),
+        "solve_ms": _stats_ms([t.solve_s for t in timings]),
+        "realtime_factor": {"stand": loop.t / wall},
+    }
+    loop.close()
+    return out
+
+
+def bench_solvers(duration_s: float) -> dict:
+    """Replay the states of one push run through each solver (same problems for both)."""
+    cfg = load_run_config("push", assignments=[f"duration_s={duration_s}"])
+    loop = ClosedLoop(cfg)
+    states = []
+    for _ in range(round(duration_s / cfg.sim.dt_control_s)):
+        loop.step()
+        states.append((loop.last_state.q.copy(), loop.last_state.v.copy()))
+    robot = loop.robot
+    loop.close()
+    ctrl = WholeBodyController(robot, cfg.controller, cfg.sim.dt_control_s, loop.q0)
+    exact = make_solver("daqp", ctrl.layout)
+    scale = np.ones(ctrl.n_variables)
+    scale[ctrl.force_cols] = cfg.controller.osqp_force_scale_N
+    candidates = {
+        "daqp": make_solver("daqp", ctrl.layout),
+        "osqp": make_solver("osqp", ctrl.layout, scale=scale, eps=cfg.controller.osqp_eps),
+        "osqp_unscaled": make_solver("osqp", ctrl.layout, scale=None, eps=cfg.controller.osqp_eps),
+    }
+    results = {name: {"times": [], "err": [], "viol": [], "failures": 0} for name in candidates}
+    for q, v in states:
+        problem, _ = ctrl.build_problem(q, v)
+        x_exact = exact.solve(problem).x
+        for name, solver in candidates.items():
+            r = results[name]
+            t0 = time.perf_counter()
+            try:
+                x = solver.solve(problem).x
+            except NoSolution:
+                r["failures"] += 1
+                continue
+            r["times"].append(time.perf_counter() - t0)
+            r["err"].append(np.max(np.abs(x[ctrl.qdd_cols] - x_exact[ctrl.qdd_cols])))
+            r["viol"].append(problem.violation(x))
+    return {
+        name: {
+            "solve_ms": _stats_ms(r["times"]) if r["times"] else None,
+            "max_qdd_error_vs_exact": float(np.max(r["err"])) if r["err"] else None,
+            "max_constraint_violation": float(np.max(r["viol"])) if r["viol"] else None,
+            "failures": r["failures"],
+            "problems": len(states),
+        }
+        for name, r in results.items()
+    }
+
+
+def bench_balance(forces_N: list[float]) -> dict:
+    out = {}
+    for command in ("torque", "position"):
+        base = [f"sim.command={command}", f"sim.physics_substeps={SUBSTEPS[command]}"]
+        stand = run_headless(load_run_config("stand", assignments=base + ["duration_s=10"]), show_progress=False)
+        entry = {
+            "stand_max_com_error_m": stand["max_com_error_m"],
+            "stand_max_foot_slip_m": stand["max_foot_slip_m"],
+            "stand_min_support_margin_m": stand["min_support_margin_m"],
+            "realtime_factor": stand["realtime_factor"],
+        }
+        for direction, axis in (("sideways", 1), ("forward", 0)):
+            survived, com_peak = 0.0, None
+            for f in forces_N:
+                force = [0.0, 0.0, 0.0]
+                force[axis] = f
+                s = run_headless(
+                    load_run_config("push", assignments=base + ["duration_s=4", f"push.force_N={force}"]),
+                    show_progress=False,
+                )
+                if s["fell"] or s["qp_failures"]:
+                    break
+                survived = f
+                if f == forces_N[0]:
+                    com_peak = s["max_com_error_m"]
+            entry[f"largest_push_survived_{direction}_N"] = survived
+            entry[f"com_peak_at_{forces_N[0]:.0f}N_{direction}_m"] = com_peak
+        out[command] = entry
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m vsdemo.bench", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="shorter runs (a smoke check of the bench itself)")
+    p.add_argument("--sections", default="tick,solvers,balance", help="comma-separated sections to run")
+    p.add_argument("--json", help="also write the figures to this JSON file")
+    args = p.parse_args(argv)
+    sections = args.sections.split(",")
+    quick = args.quick
+    report: dict = {}
+    if "tick" in sections:
+        report["tick"] = bench_tick(2.0 if quick else 10.0)
+        t = report["tick"]
+        print(f"controller tick     median {t['tick_ms']['median']:.3f} ms   p99 {t['tick_ms']['p99']:.3f} ms")
+        for part in ("model", "assembly", "solve"):
+            print(f"  {part:<17} median {t[part + '_ms']['median']:.3f} ms   p99 {t[part + '_ms']['p99']:.3f} ms")
+        print(f"real-time factor    stand (headless, torque, no camera): {t['realtime_factor']['stand']:.2f}")
+    if "solvers" in sections:
+        report["solvers"] = bench_solvers(1.0 if quick else 6.0)
+        print("solver          solve median   p99      max |q̈ − exact|   max violation   failures")
+        for name, r in report["solvers"].items():
+            if r["solve_ms"] is None:
+                print(f"{name:<15} all {r['failures']} failed")
+                continue
+            print(f"{name:<15} {r['solve_ms']['median']:8.3f} ms {r['solve_ms']['p99']:7.3f} ms   "
+                  f"{r['max_qdd_error_vs_exact']:12.2e}   {r['max_constraint_violation']:12.2e}   "
+                  f"{r['failures']}/{r['problems']}")
+    if "balance" in sections:
+        forces = [60.0, 150.0] if quick else [60.0, 100.0, 150.0, 200.0, 250.0, 300.0, 400.0]
+        report["balance"] = bench_balance(forces)
+        for command, e in report["balance"].items():
+            print(f"{command:<9} stand: CoM error {e['stand_max_com_error_m'] * 1e3:.2f} mm, slip "
+                  f"{e['stand_max_foot_slip_m'] * 1e3:.2f} mm, RTF {e['realtime_factor']:.2f}; "
+                  f"largest push survived: sideways {e['largest_push_survived_sideways_N']:.0f} N, "
+                  f"forward {e['largest_push_survived_forward_N']:.0f} N")
+    report["tick_ms"] = report.get("tick", {}).get("tick_ms")
+    report["realtime_factor"] = report.get("tick", {}).get("realtime_factor")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
