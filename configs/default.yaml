@@ -31,7 +31,7 @@ controller:
   posture:
     kp: 10.0
     damping_ratio: 1.0
-    weight: 1.0
+    weight: 0.1
   contacts:
     friction_coefficient: 0.5        # μ of the linearized cones (below the simulator's, for margin)
     min_normal_force_N: 1.0          # per sole corner: unilateral, and keeps every corner loaded
@@ -79,3 +79,25 @@ gaze:                      # IBVS image-point task (eq. 14) on the target, camer
   use_Le_dot: true         # include the L̇e Jp q̇ drift term (eq. 14)
   fade_s: 0.2              # fade out/in time when the target is lost/found [s]
   converged_below: 0.01    # ‖e‖∞ in normalized units counted as converged (metrics)
+
+hand:                      # PBVS pose task (eq. 14, features eq. 20-22 + theta-u) on a wrist
+  enabled: false
+  hand: right_hand         # robot config hands.<name>; its marker (markers.<name>) gives its pose
+  kp: 10.0
+  damping_ratio: 1.0
+  weight: 100.0            # same level as the gaze (eq. 33: CoM > visual tasks > posture)
+  use_Le_dot: true
+  fade_s: 0.2
+  pose_source: vision      # vision: marker dots + cv2.solvePnP (closed loop) | model: forward
+                           # kinematics of the controller's model (open loop, for comparison)
+  goals: []                # [{t_s, position_m: [x, y, z], rpy_rad: [r, p, y]}]: goal frame moves
+  converged_below_m: 0.01  # position error counted as converged (metrics)
+  converged_below_rad: 0.03  # orientation error counted as converged (metrics)
+  gaze_on_hand: true       # if gaze.enabled, it centres the hand marker instead of the target
+
+model_error:               # paper IV-B: a joint offset in the controller's model only
+  enabled: false
+  joint: R_SHOULDER_P
+  offset_rad: 0.5
+
+initial_posture: []        # [{joint, angle_rad}]: replaces half-sitting angles (start and posture ref)

@@ -27,7 +27,8 @@ def perturbed_state(robot, q0, seed):
 
 def test_fulfilled_tasks_ask_zero_acceleration(robot):
     ctrl, q0 = make_controller(robot)
-    ctrl.build_problem(q0, np.zeros(robot.nv))
+    ctrl.update_model(q0, np.zeros(robot.nv))
+    ctrl.build_problem()
     s = ctrl.state
     for task in (ctrl.com_task, ctrl.base_task, ctrl.posture_task):
         o = task.objective(s)
@@ -52,7 +53,8 @@ def test_objective_is_the_weighted_least_squares_sum(robot):
     """H, g assembled from the tasks equal the expanded ½ Σ w ‖J x − r‖² (eq. 10, 32)."""
     ctrl, q0 = make_controller(robot)
     q, v = perturbed_state(robot, q0, 1)
-    problem, _ = ctrl.build_problem(q, v)
+    ctrl.update_model(q, v)
+    problem = ctrl.build_problem()
     n = ctrl.n_variables
     H, g, const = np.zeros((n, n)), np.zeros(n), 0.0
     rng = np.random.default_rng(0)

@@ -73,7 +73,8 @@ def bench_solvers(duration_s: float) -> dict:
     }
     results = {name: {"times": [], "err": [], "viol": [], "failures": 0} for name in candidates}
     for q, v in states:
-        problem, _ = ctrl.build_problem(q, v)
+        ctrl.update_model(q, v)
+        problem = ctrl.build_problem()
         x_exact = exact.solve(problem).x
         for name, solver in candidates.items():
             r = results[name]

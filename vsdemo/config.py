@@ -52,6 +52,19 @@ class SoleConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class MarkerDotConfig:
+    position_m: tuple[float, float, float]   # dot centre in the marker's parent link frame
+    color: Literal["green", "blue", "yellow", "magenta", "cyan"]
+
+
+@dataclasses.dataclass(frozen=True)
+class MarkerConfig:
+    parent_link: str
+    dot_radius_m: float = bounded(0.002, 0.1)
+    dots: list[MarkerDotConfig]
+
+
+@dataclasses.dataclass(frozen=True)
 class RobotConfig:
     name: str
     urdf_package: str                     # Python package that ships the URDF
@@ -72,6 +85,7 @@ class RobotConfig:
     torque_limit_scale: float = bounded(0.0, 1.0, lo_open=True)
     torque_limits_Nm: dict[str, float]    # overrides of the URDF's effort limits
     velocity_limit_scale: float = bounded(0.0, 1.0, lo_open=True)
+    markers: dict[str, MarkerConfig]      # coloured dots added to the URDF (hand pose by vision)
     position_gain: float = positive()     # PyBullet POSITION_CONTROL positionGain (position mode)
     velocity_gain: float = positive()     # PyBullet POSITION_CONTROL velocityGain (position mode)
 
@@ -179,6 +193,46 @@ class GazeConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class PoseMoveConfig:
+    t_s: float = nonneg()
+    position_m: tuple[float, float, float]
+    rpy_rad: tuple[float, float, float]     # roll, pitch, yaw (world axes, R = Rz Ry Rx)
+
+
+@dataclasses.dataclass(frozen=True)
+class HandConfig:
+    enabled: bool
+    hand: str                               # robot config hands.<name> (also its marker name)
+    kp: float = nonneg()
+    damping_ratio: float = nonneg()
+    weight: float = nonneg()
+    use_Le_dot: bool
+    fade_s: float = nonneg()
+    pose_source: Literal["vision", "model"]  # vision: marker + solvePnP | model: open loop (FK)
+    goals: list[PoseMoveConfig]             # the goal frame d, moved at each t_s
+    converged_below_m: float = positive()
+    converged_below_rad: float = positive()
+    gaze_on_hand: bool                      # the gaze task (if enabled) centres the hand marker
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.damping_ratio * self.kp ** 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class JointAngleConfig:
+    joint: str
+    angle_rad: float
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelErrorConfig:
+    enabled: bool
+    joint: str
+    offset_rad: float                       # added to the joint angle in the controller's model only
+
+
+@dataclasses.dataclass(frozen=True)
 class PushConfig:
     enabled: bool
     time_s: float = nonneg()
@@ -199,6 +253,9 @@ class RunConfig:
     vision: VisionConfig
     target: TargetConfig
     gaze: GazeConfig
+    hand: HandConfig
+    model_error: ModelErrorConfig
+    initial_posture: list[JointAngleConfig]  # joint angles replacing half-sitting's (start + posture task)
 
 
 # --------------------------------------------------------------------------- loading
@@ -352,8 +409,14 @@ def _check_relations(cfg: RunConfig) -> None:
     for i, (t0, t1) in enumerate(cfg.target.hidden_intervals_s):
         if not 0 <= t0 < t1:
             raise ConfigError(f"target.hidden_intervals_s[{i}]: need 0 <= start < end, got [{t0}, {t1}]")
-    if cfg.gaze.enabled and not (cfg.camera.enabled and cfg.target.enabled):
-        raise ConfigError("gaze.enabled: needs camera.enabled and target.enabled")
+    if cfg.gaze.enabled and not cfg.camera.enabled:
+        raise ConfigError("gaze.enabled: needs camera.enabled")
+    if cfg.gaze.enabled and not (cfg.target.enabled or (cfg.hand.enabled and cfg.hand.gaze_on_hand)):
+        raise ConfigError("gaze.enabled: needs target.enabled, or hand.enabled with hand.gaze_on_hand")
+    if cfg.hand.enabled and cfg.hand.pose_source == "vision" and not cfg.camera.enabled:
+        raise ConfigError("hand.pose_source: vision needs camera.enabled")
+    if cfg.hand.enabled and not cfg.hand.goals:
+        raise ConfigError("hand.goals: needs at least one goal when hand.enabled")
     lo, hi = cfg.sim.fall_base_height_band_m
     if lo >= hi:
         raise ConfigError(f"sim.fall_base_height_band_m: lower must be < upper, got [{lo}, {hi}]")

@@ -119,30 +119,35 @@ class WholeBodyController:
         scale[self.force_cols] = c.osqp_force_scale_N
         self.solver = make_solver(c.solver, self.layout, scale=scale, eps=c.osqp_eps)
         self.stats = ControllerStats()
+        self._timing = TickTiming()
         self.last_problem: QPProblem | None = None
         self.last_command: Command | None = None
 
     # ------------------------------------------------------------------ one tick
 
-    def build_problem(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> tuple[QPProblem, TickTiming]:
-        timing = TickTiming()
+    def update_model(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
+        """Pinocchio terms and contact Jacobians for this tick (once per tick, eq. 6 terms)."""
         t0 = time.perf_counter()
         self.state.update(q, v, t)
         self.contacts.update(self.state)
-        t1 = time.perf_counter()
+        self._timing = TickTiming(model_s=time.perf_counter() - t0)
+
+    def build_problem(self) -> QPProblem:
+        """Tasks and constraints at the current model state -> the QP (no solver call)."""
+        t0 = time.perf_counter()
         s = self.state
         self.force_regularization.set_loaded_points(self.contacts.loaded_points(), self.weight_N)
         objectives = [task.objective(s) for task in self.tasks if task.enabled and task.weight > 0]
         rows = [k.constraint(s) for k in self.row_constraints]
         bounds = [self.joint_limits.bounds(s), self.friction.bounds()]
         problem = self.layout.assemble(objectives, rows, bounds)
-        timing.model_s = t1 - t0
-        timing.assembly_s = time.perf_counter() - t1
+        self._timing.assembly_s = time.perf_counter() - t0
         self.last_problem = problem
-        return problem, timing
+        return problem
 
-    def step(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> Command:
-        problem, timing = self.build_problem(q, v, t)
+    def solve(self) -> Command:
+        """Build and solve the QP at the current model state; never raises on a failed solve."""
+        problem = self.build_problem()
         t0 = time.perf_counter()
         try:
             x = self.solver.solve(problem).x
@@ -150,11 +155,15 @@ class WholeBodyController:
             command = Command(qdd, forces, joint_torques(self.state, self.contacts, qdd, forces), True)
         except NoSolution as exc:
             command = self._fallback(str(exc))
-        timing.solve_s = time.perf_counter() - t0
+        self._timing.solve_s = time.perf_counter() - t0
         self.stats.ticks += 1
-        self.stats.timings.append(timing)
+        self.stats.timings.append(self._timing)
         self.last_command = command
         return command
+
+    def step(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> Command:
+        self.update_model(q, v, t)
+        return self.solve()
 
     def _fallback(self, reason: str) -> Command:
         """Safe command after a failed solve: the last valid forces, joints damped toward rest."""

@@ -98,6 +98,7 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
         while loop.tick < n_ticks:
             scenario.before_tick()
             loop.step()
+            scenario.after_tick()
             progress.update(loop.t)
             if loop.monitor.fall.fell:
                 reason = "fell"

@@ -16,14 +16,26 @@ import numpy as np
 import pinocchio as pin
 
 from .camera import PinholeCamera
-from .config import RunConfig
+from .config import ConfigError, RunConfig
 from .controller import Command, WholeBodyController
-from .perception import Perception
+from .marker import MarkerPoseEstimator
+from .perception import Perception, PointEstimate
 from .robot import Robot, load_robot
 from .sim import Simulation, SimState
 from .targets import Move, TargetScript
 from .tasks.ibvs import ImagePointTask
+from .tasks.pbvs import PoseTask
 from .vision import ColorBlobDetector
+
+def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> PointEstimate:
+    """The image point (eq. 16) of a frame origin, as a feature estimate (lost when None)."""
+    if T_world_point is None:
+        return PointEstimate()
+    X, Y, Z = T_world_camera.actInv(T_world_point.translation)
+    if Z <= 0:
+        return PointEstimate()
+    return PointEstimate(X / Z, Y / Z, Z, visible=True)
+
 
 # Where a hidden target goes: under the floor, out of every view.
 HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)
@@ -97,14 +109,23 @@ class ClosedLoop:
     def __init__(self, cfg: RunConfig, robot: Robot | None = None):
         self.cfg = cfg
         self.robot = robot or load_robot(cfg.robot)
-        self.q0 = self.robot.neutral_half_sitting()
+        self.q0 = self.robot.neutral_half_sitting({j.joint: j.angle_rad for j in cfg.initial_posture})
+        # Paper IV-B: a joint offset in the controller's model only (an encoder/calibration error).
+        self.model_offset = np.zeros(self.robot.n_joints)
+        if cfg.model_error.enabled:
+            if cfg.model_error.joint not in self.robot.joint_names:
+                raise ConfigError(f"model_error.joint: unknown joint {cfg.model_error.joint!r}")
+            self.model_offset[self.robot.joint_names.index(cfg.model_error.joint)] = cfg.model_error.offset_rad
+        q0_model = self.q0.copy()
+        q0_model[7:] += self.model_offset
         self.sim = Simulation(self.robot, cfg, self.q0)
-        self.controller = WholeBodyController(self.robot, cfg.controller, cfg.sim.dt_control_s, self.q0)
+        self.controller = WholeBodyController(self.robot, cfg.controller, cfg.sim.dt_control_s, q0_model)
         self.monitor = BalanceMonitor(self.sim, cfg)
         self.dt = cfg.sim.dt_control_s
         self.tick = 0
-        # Position mode: the integrated joint references (the QP runs on them, as mc_rtc does).
-        self.q_ref = self.q0[7:].copy()
+        # Position mode: the integrated joint references (the QP runs on them, as mc_rtc does),
+        # in the controller's model coordinates.
+        self.q_ref = q0_model[7:].copy()
         self.v_ref = np.zeros(self.robot.n_joints)
         self.last_state: SimState | None = None
         self.last_command: Command | None = None
@@ -128,10 +149,31 @@ class ClosedLoop:
                 c.width_px, c.height_px, robot.cfg.camera_horizontal_fov_rad,
                 robot.cfg.camera_near_m, robot.cfg.camera_far_m,
             )
-            detector = ColorBlobDetector(self.camera, cfg.target.radius_m)
+            detector = ColorBlobDetector(self.camera, cfg.target.radius_m) if cfg.target.enabled else None
+            marker = None
+            if cfg.hand.enabled and cfg.hand.pose_source == "vision":
+                if cfg.hand.hand not in robot.cfg.markers:
+                    raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
+                marker = MarkerPoseEstimator(self.camera, robot.cfg.markers[cfg.hand.hand])
             self.perception = Perception(
-                self.camera, c.rate_hz, self.dt, detector, cfg.vision.pixel_noise_std_px, cfg.vision.hold, cfg.seed
+                self.camera, c.rate_hz, self.dt, detector, cfg.vision.pixel_noise_std_px, cfg.vision.hold,
+                cfg.seed, marker,
             )
+        self.hand: PoseTask | None = None
+        if cfg.hand.enabled:
+            h = cfg.hand
+            if h.hand not in robot.hand_frame_ids:
+                raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {h.hand!r}")
+            self.hand_frame_id = robot.hand_frame_ids[h.hand]
+            self._hand_link = self.sim.link_index[robot.cfg.hands[h.hand]]
+            self.hand_goals = [
+                (g.t_s, pin.SE3(pin.rpy.rpyToMatrix(*g.rpy_rad), np.array(g.position_m))) for g in h.goals
+            ]
+            self.hand = PoseTask(
+                "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
+                robot.nv, h.use_Le_dot, h.fade_s, self.dt,
+            )
+            self.controller.tasks.append(self.hand)
         if cfg.gaze.enabled:
             g = cfg.gaze
             u, v = g.desired_px if g.desired_px is not None else (self.camera.cx, self.camera.cy)
@@ -154,6 +196,17 @@ class ClosedLoop:
     def target_hidden(self, t: float) -> bool:
         return any(t0 <= t < t1 for t0, t1 in self.cfg.target.hidden_intervals_s)
 
+    def hand_goal(self, t: float) -> pin.SE3:
+        """The goal frame d of the hand task at time t (the last goal whose t_s has passed)."""
+        goal = self.hand_goals[0][1]
+        for t_s, T in self.hand_goals:
+            if t >= t_s:
+                goal = T
+        return goal
+
+    def true_hand_placement(self) -> pin.SE3:
+        return self.sim.link_placement(self._hand_link)
+
     def true_target_in_camera(self) -> np.ndarray:
         """The target centre in the true camera frame [m] (ground truth, metrics only)."""
         return self.true_camera_placement().actInv(self.sim.target_position())
@@ -169,18 +222,30 @@ class ClosedLoop:
         self.sim.move_target(p)
 
     def _see(self) -> None:
-        """Camera frame if due (rendered from the true state), else predict the feature."""
-        if self.perception is None:
-            return
-        if self.perception.frame_due(self.tick):
-            image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
-            self.perception.process(image, self.t)
-        else:
-            # The camera twist from the controller's own model (previous tick's state).
-            s = self.controller.state
-            self.perception.between_frames(s.jacobian(self.robot.camera_frame_id) @ s.v)
+        """Camera frame if due (rendered from the true state), else predict the features.
+        Everything the controller gets here comes from the image and its own model."""
+        s = self.controller.state  # already updated for this tick
+        T_world_camera_model = s.placement(self.robot.camera_frame_id)
+        T_world_hand_model = s.placement(self.hand_frame_id) if self.hand is not None else None
+        if self.perception is not None:
+            if self.perception.frame_due(self.tick):
+                image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
+                self.perception.process(image, self.t, T_world_camera_model, T_world_hand_model)
+            else:
+                self.perception.between_frames(s.jacobian(self.robot.camera_frame_id) @ s.v)
+        hand_pose = None
+        if self.hand is not None:
+            if self.cfg.hand.pose_source == "model":  # open loop: the model's forward kinematics
+                hand_pose = T_world_hand_model
+            elif self.perception.link_pose.visible:
+                hand_pose = self.perception.link_pose.current(T_world_hand_model)
+            goal = self.hand_goal(self.t)
+            self.hand.set_relative_pose(goal.actInv(hand_pose) if hand_pose is not None else None)
         if self.gaze is not None:
-            self.gaze.set_feature(self.perception.target)
+            if self.hand is not None and self.cfg.hand.gaze_on_hand:
+                self.gaze.set_feature(_point_in_camera(T_world_camera_model, hand_pose))
+            else:
+                self.gaze.set_feature(self.perception.target)
 
     def step(self) -> None:
         t_wall = time.perf_counter()
@@ -190,18 +255,22 @@ class ClosedLoop:
         self._move_target()
         state = self.sim.read_state()
         state.t = self.t
-        self._see()
-        q, v = state.q, state.v
+        q, v = state.q.copy(), state.v
         if cfg.sim.command == "position":
-            q, v = q.copy(), v.copy()
+            v = v.copy()
             q[7:], v[6:] = self.q_ref, self.v_ref
-        command = self.controller.step(q, v, self.t)
+        else:
+            q[7:] += self.model_offset
+        self.controller.update_model(q, v, self.t)
+        self._see()
+        command = self.controller.solve()
         if cfg.sim.command == "torque":
             self.sim.apply_torques(command.tau_Nm)
         else:
             self.v_ref = self.v_ref + command.qdd[6:] * self.dt
-            self.q_ref = np.clip(self.q_ref + self.v_ref * self.dt, self.robot.q_lower, self.robot.q_upper)
-            self.sim.apply_joint_references(self.q_ref, self.v_ref)
+            self.q_ref = np.clip(self.q_ref + self.v_ref * self.dt, self.robot.q_lower + self.model_offset,
+                                 self.robot.q_upper + self.model_offset)
+            self.sim.apply_joint_references(self.q_ref - self.model_offset, self.v_ref)
         self.sim.step()
         self.tick += 1
         self.monitor.update(state)

@@ -16,9 +16,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from .camera import PinholeCamera
 from .features import point_feature_rates
+from .marker import MarkerPose, MarkerPoseEstimator
 from .render import CameraImage
 from .vision import ColorBlobDetector, TargetMeasurement
 
@@ -49,11 +51,40 @@ class PointEstimate:
         self.Z = max(self.Z + Zdot * dt, 1e-3)
 
 
+class LinkPoseEstimate:
+    """The controller's belief of a link's world pose ᵂT_p from its marker (eye-to-hand).
+
+    At a frame: ᵂT_p = ᵂT_c · ᶜT_p with ᶜT_p from solvePnP and ᵂT_c the camera pose of the
+    controller's model (encoders + base estimate; the head chain). Between frames (hold
+    ``predict``) the link's motion since the frame is taken from the model:
+    ᵂT_p(t) = ᵂT_p(frame) · ᵂT_p,model(frame)⁻¹ · ᵂT_p,model(t).
+    """
+
+    def __init__(self, hold: str):
+        self.hold = hold
+        self.visible = False
+        self.T_world_link: pin.SE3 | None = None
+        self._T_world_link_model_at_frame: pin.SE3 | None = None
+
+    def correct(self, pose: MarkerPose, T_world_camera_model: pin.SE3, T_world_link_model: pin.SE3) -> None:
+        self.visible = pose.detected
+        if pose.detected:
+            self.T_world_link = T_world_camera_model * pose.T_camera_link
+            self._T_world_link_model_at_frame = T_world_link_model
+
+    def current(self, T_world_link_model: pin.SE3) -> pin.SE3 | None:
+        if self.T_world_link is None:
+            return None
+        if self.hold == "zoh":
+            return self.T_world_link
+        return self.T_world_link * (self._T_world_link_model_at_frame.actInv(T_world_link_model))
+
+
 class Perception:
     """Camera schedule + target detection + pixel noise (seeded) for one camera."""
 
-    def __init__(self, camera: PinholeCamera, rate_hz: float, dt: float, detector: ColorBlobDetector,
-                 noise_std_px: float, hold: str, seed: int):
+    def __init__(self, camera: PinholeCamera, rate_hz: float, dt: float, detector: ColorBlobDetector | None,
+                 noise_std_px: float, hold: str, seed: int, marker: MarkerPoseEstimator | None = None):
         self.camera = camera
         self.rate_hz = rate_hz
         self.dt = dt
@@ -64,17 +95,34 @@ class Perception:
         self.frames = 0
         self.lost_frames = 0
         self.target = PointEstimate()
+        self.marker = marker
+        self.link_pose = LinkPoseEstimate(hold)
+        self.marker_lost_frames = 0
         self.last_image: CameraImage | None = None
         self.last_measurement: TargetMeasurement | None = None
+        self.last_marker_pose: MarkerPose | None = None
 
     def frame_due(self, tick: int) -> bool:
         """True at the first tick at or after each frame time k / rate_hz."""
         next_frame_t = self.frames / self.rate_hz
         return tick * self.dt >= next_frame_t - 1e-9
 
-    def process(self, image: CameraImage, t: float) -> TargetMeasurement:
-        """Detect the target in a new frame, add pixel noise, update the estimate."""
+    def process(self, image: CameraImage, t: float, T_world_camera_model: pin.SE3 | None = None,
+                T_world_link_model: pin.SE3 | None = None) -> None:
+        """A new frame: detect the target and/or the marker (with seeded pixel noise)."""
         self.frames += 1
+        self.last_image = image
+        if self.detector is not None:
+            self._process_target(image, t)
+        if self.marker is not None:
+            noise = self.rng.normal(0.0, self.noise_std_px, size=(len(self.marker.detectors), 2))
+            pose = self.marker.estimate(image.rgb, noise_px=noise if self.noise_std_px > 0 else None)
+            if not pose.detected:
+                self.marker_lost_frames += 1
+            self.link_pose.correct(pose, T_world_camera_model, T_world_link_model)
+            self.last_marker_pose = pose
+
+    def _process_target(self, image: CameraImage, t: float) -> TargetMeasurement:
         m = self.detector.detect(image.rgb, image.depth_m)
         if m.detected and self.noise_std_px > 0:
             du, dv = self.rng.normal(0.0, self.noise_std_px, size=2)
@@ -84,7 +132,7 @@ class Perception:
         if not m.detected:
             self.lost_frames += 1
         self.target.correct(m, t)
-        self.last_image, self.last_measurement = image, m
+        self.last_measurement = m
         return m
 
     def between_frames(self, v_camera: np.ndarray) -> None:

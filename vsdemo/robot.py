@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from .config import ConfigError, RobotConfig, load_robot_config
+from .vision import MARKER_RGB
 
 TINY_MASS_KG = 1e-4
 TINY_INERTIA = 1e-8
@@ -61,6 +62,13 @@ def process_urdf_text(text: str, cfg: RobotConfig, package_root: Path) -> str:
             for collision in link.findall("collision"):
                 link.remove(collision)
             link.append(_sole_collision(cfg))
+    for name, marker in cfg.markers.items():
+        for i, dot in enumerate(marker.dots):
+            root.append(_dot_link(f"{name}_dot{i}", dot.color, marker.dot_radius_m))
+            joint = ET.SubElement(root, "joint", name=f"{name}_dot{i}_joint", type="fixed")
+            ET.SubElement(joint, "origin", xyz=" ".join(map(repr, dot.position_m)), rpy="0 0 0")
+            ET.SubElement(joint, "parent", link=marker.parent_link)
+            ET.SubElement(joint, "child", link=f"{name}_dot{i}")
     # <sensor> elements are not URDF; both parsers ignore them, drop them to keep the file lean.
     for sensor in root.findall("sensor"):
         root.remove(sensor)
@@ -74,6 +82,18 @@ def _tiny_inertial() -> ET.Element:
     i = repr(TINY_INERTIA)
     ET.SubElement(inertial, "inertia", ixx=i, iyy=i, izz=i, ixy="0", ixz="0", iyz="0")
     return inertial
+
+
+def _dot_link(name: str, color: str, radius_m: float) -> ET.Element:
+    """A visual-only sphere link (a marker dot) with the tiny inertial."""
+    link = ET.Element("link", name=name)
+    link.append(_tiny_inertial())
+    visual = ET.SubElement(link, "visual")
+    ET.SubElement(visual, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.SubElement(ET.SubElement(visual, "geometry"), "sphere", radius=repr(radius_m))
+    material = ET.SubElement(visual, "material", name=f"marker_{color}")
+    ET.SubElement(material, "color", rgba=" ".join(map(str, (*MARKER_RGB[color], 1.0))))
+    return link
 
 
 def _sole_collision(cfg: RobotConfig) -> ET.Element:
@@ -149,12 +169,13 @@ class Robot:
         """Index of joint ``name`` in the velocity vector v (base included)."""
         return self.model.joints[self.model.getJointId(name)].idx_v
 
-    def neutral_half_sitting(self) -> np.ndarray:
-        """Half-sitting with both soles flat and on the ground plane z = 0, base at x = y = 0."""
+    def neutral_half_sitting(self, overrides: dict[str, float] | None = None) -> np.ndarray:
+        """Half-sitting (with ``overrides``: joint -> angle) with both soles flat on the ground
+        plane z = 0, base at x = y = 0."""
         q = pin.neutral(self.model)
-        for name, angle in self.cfg.half_sitting.items():
+        for name, angle in {**self.cfg.half_sitting, **(overrides or {})}.items():
             if not self.model.existJointName(name):
-                raise ConfigError(f"robots/{self.cfg.name}.half_sitting: unknown joint {name!r}")
+                raise ConfigError(f"unknown joint {name!r} in the posture of robot {self.cfg.name}")
             q[self.model.joints[self.model.getJointId(name)].idx_q] = angle
         q = self._flatten_feet(q)
         data = self.model.createData()

@@ -47,6 +47,23 @@ TARGET_RGBA = (1.0, 0.0, 0.0, 1.0)
 TARGET_HSV_LOW = (170, 120, 50)
 TARGET_HSV_HIGH = (10, 255, 255)
 
+# Marker dot colours (RGB in [0, 1], for the URDF) and their HSV ranges (OpenCV units). Hue is
+# unchanged by the renderer's shading; the robot's own orange (H 15) and greys (S 0) stay out.
+MARKER_RGB = {
+    "green": (0.0, 1.0, 0.0),
+    "blue": (0.0, 0.0, 1.0),
+    "yellow": (1.0, 1.0, 0.0),
+    "magenta": (1.0, 0.0, 1.0),
+    "cyan": (0.0, 1.0, 1.0),
+}
+MARKER_HSV_RANGES = {
+    "green": ((50, 120, 50), (70, 255, 255)),
+    "blue": ((110, 120, 50), (130, 255, 255)),
+    "yellow": ((25, 120, 50), (35, 255, 255)),
+    "magenta": ((140, 120, 50), (160, 255, 255)),
+    "cyan": ((80, 120, 50), (100, 255, 255)),
+}
+
 # PyBullet's sphere mesh lies inside the true sphere. Silhouette radius / true radius, from the
 # blob area of 0.05 m spheres at 0.5-3 m in 60 random orientations at 320x240: median 0.9636
 # (per-depth medians 0.961-0.965, single frames 0.952-0.973) ...

@@ -53,6 +53,18 @@ flatten_feet_joints:                   # joints used to level each sole: [roll, 
   left_foot: [L_ANKLE_R, L_ANKLE_P]
   right_foot: [R_ANKLE_R, R_ANKLE_P]
 
+# Visual markers: coloured spheres fixed to a link (visual only, 1e-4 kg each, in both models),
+# so that the camera can measure that link's pose (cv2.solvePnP on the dot centres).
+markers:
+  right_hand:
+    parent_link: R_WRIST_Y_S
+    dot_radius_m: 0.012
+    dots:                      # in the wrist frame: +x is the back of the hand, z along the forearm
+      - {position_m: [0.055, 0.035, 0.02], color: green}
+      - {position_m: [0.055, -0.035, 0.02], color: blue}
+      - {position_m: [0.055, 0.035, -0.06], color: yellow}
+      - {position_m: [0.08, -0.035, -0.06], color: magenta}
+
 torque_limit_scale: 1.0                # applied to the URDF effort limits
 torque_limits_Nm: {}                   # per-joint overrides of the URDF effort [N m]
 velocity_limit_scale: 1.0              # applied to the URDF velocity limits

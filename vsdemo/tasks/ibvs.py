@@ -19,41 +19,37 @@ import numpy as np
 
 from ..features import point_feature_rates, point_interaction_matrix, point_interaction_matrix_rate
 from ..perception import PointEstimate
-from ..qp import Objective
 from ..state import LOCAL, RobotState
-from .base import Task, tracking_acceleration
+from .base import tracking_acceleration
+from .visual import VisualTask
 
 
-class ImagePointTask(Task):
+class ImagePointTask(VisualTask):
     def __init__(self, name: str, camera_frame_id: int, kp: float, kd: float, weight: float, cols: slice,
                  nv: int, desired_xy: tuple[float, float], use_Le_dot: bool, fade_s: float, dt: float):
-        super().__init__(weight, cols)
-        self.name = name
+        super().__init__(name, weight, cols, 2, nv, fade_s, dt)
         self.camera_frame_id = camera_frame_id
         self.kp, self.kd = kp, kd
         self.desired_xy = np.asarray(desired_xy, dtype=float)
         self.use_Le_dot = use_Le_dot
-        self.fade_step = dt / fade_s if fade_s > 0 else 1.0
-        self.fade = 0.0  # 0: faded out, 1: full weight
         self.feature = PointEstimate()
-        self._zero = Objective(name, np.zeros((2, nv)), np.zeros(2), 0.0, cols)
 
     def set_feature(self, estimate: PointEstimate) -> None:
         self.feature = estimate
-        step = self.fade_step if estimate.visible else -self.fade_step
-        self.fade = min(max(self.fade + step, 0.0), 1.0)
+        self._set_visible(estimate.visible)
+
+    def has_feature(self) -> bool:
+        return bool(np.isfinite(self.feature.Z) and self.feature.Z > 0)
 
     def error(self, state: RobotState | None = None) -> np.ndarray:
         f = self.feature
         return np.array([f.x, f.y]) - self.desired_xy
 
     def terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
-        """(Je, ë* − drift) of eq. 14; Je = Le Jp."""
         f = self.feature
         Jp = state.jacobian(self.camera_frame_id, LOCAL)
         v_camera = Jp @ state.v
         Le = point_interaction_matrix(f.x, f.y, f.Z)
-        Je = Le @ Jp
         e = self.error()
         e_dot = Le @ v_camera
         drift = Le @ state.spatial_drift(self.camera_frame_id, LOCAL)
@@ -61,10 +57,4 @@ class ImagePointTask(Task):
             xdot, ydot, Zdot = point_feature_rates(f.x, f.y, f.Z, v_camera)
             drift = drift + point_interaction_matrix_rate(f.x, f.y, f.Z, xdot, ydot, Zdot) @ v_camera
         acc = tracking_acceleration(self.kp, self.kd, 0.0, e, 0.0, e_dot)
-        return Je, acc - drift
-
-    def objective(self, state: RobotState) -> Objective:
-        if self.fade <= 0.0 or not np.isfinite(self.feature.Z):
-            return self._zero
-        Je, r = self.terms(state)
-        return Objective(self.name, Je, r, self.weight * self.fade, self.cols)
+        return Le @ Jp, acc - drift

@@ -1,0 +1,67 @@
+"""Pose of a link from the image of its coloured marker dots (cv2.solvePnP), eye-to-hand.
+
+Each dot is a small sphere of a distinct colour at a known position in the marker's parent link
+frame (robot config ``markers``), so correspondences come from colour. The dot centres are
+detected with :class:`vsdemo.vision.ColorBlobDetector` (sphere-centre projection, not the raw
+blob centroid), then ``cv2.solvePnP`` (SQPnP, refined by Levenberg-Marquardt) gives the link's
+pose in the camera frame. A dot that is not found, or a reprojection error above the limit,
+means no measurement (the caller flags the pose lost).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pinocchio as pin
+
+from .camera import PinholeCamera
+from .config import MarkerConfig
+from .vision import MARKER_HSV_RANGES, ColorBlobDetector
+
+
+@dataclass
+class MarkerPose:
+    detected: bool
+    T_camera_link: pin.SE3 | None = None
+    reprojection_error_px: float = float("nan")
+    dots_px: np.ndarray | None = None  # (n, 2) detected dot centres, NaN where missing
+
+
+class MarkerPoseEstimator:
+    def __init__(self, camera: PinholeCamera, marker: MarkerConfig, max_reprojection_error_px: float = 2.0):
+        self.camera = camera
+        self.points_link = np.array([d.position_m for d in marker.dots], dtype=float)
+        self.detectors = [
+            ColorBlobDetector(camera, marker.dot_radius_m, *MARKER_HSV_RANGES[d.color], min_pixels=3)
+            for d in marker.dots
+        ]
+        self.max_reprojection_error_px = max_reprojection_error_px
+        self._K = camera.K
+        self._no_distortion = np.zeros(5)
+
+    def estimate(self, rgb: np.ndarray, depth_m: np.ndarray | None = None,
+                 noise_px: np.ndarray | None = None) -> MarkerPose:
+        """Detect every dot, then solve PnP. ``noise_px`` (n, 2) is added to the dot centres."""
+        dots = np.full((len(self.detectors), 2), np.nan)
+        for i, detector in enumerate(self.detectors):
+            m = detector.detect(rgb, depth_m)
+            if m.detected and not m.touches_border:
+                dots[i] = (m.u_px, m.v_px)
+        if noise_px is not None:
+            dots = dots + noise_px
+        if not np.all(np.isfinite(dots)):
+            return MarkerPose(False, dots_px=dots)
+        ok, rvec, tvec = cv2.solvePnP(
+            self.points_link, dots, self._K, self._no_distortion, flags=cv2.SOLVEPNP_SQPNP
+        )
+        if not ok:
+            return MarkerPose(False, dots_px=dots)
+        rvec, tvec = cv2.solvePnPRefineLM(self.points_link, dots, self._K, self._no_distortion, rvec, tvec)
+        reprojected, _ = cv2.projectPoints(self.points_link, rvec, tvec, self._K, self._no_distortion)
+        error = float(np.max(np.linalg.norm(reprojected[:, 0, :] - dots, axis=1)))
+        if error > self.max_reprojection_error_px or tvec[2, 0] <= 0:
+            return MarkerPose(False, reprojection_error_px=error, dots_px=dots)
+        T = pin.SE3(cv2.Rodrigues(rvec)[0], tvec[:, 0].copy())
+        return MarkerPose(True, T, error, dots)

@@ -1,0 +1,58 @@
+"""PBVS pose task (eq. 14 with the pose features of eq. 20-22 and theta-u): body p (the right
+wrist) servoes its pose relative to a goal frame d to the identity.
+
+Feature e = [ᵈt_p; θu(ᵈR_p)] (6), from a MEASURED relative pose ᵈT_p (eye-to-hand: the hand
+marker seen by the head camera, composed with the goal pose in the camera frame). Twist of p:
+[v; ω] in p's LOCAL frame, so ė = Le Jp q̇ with Le = [[ᵈR_p, 0], [0, L_θu]] (vsdemo.features)
+and Jp the LOCAL frame Jacobian of p. The drift is Le J̇p q̇ + L̇e Jp q̇ with J̇p q̇ pinocchio's
+spatial drift in the LOCAL frame. The goal is treated as fixed between ticks.
+
+With a modelling error (paper IV-B), Jp and J̇p q̇ come from the controller's (wrong) model, while
+e and Le come from the visual measurement: the closed loop on e still converges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..features import pose_interaction_matrix, pose_interaction_matrix_rate, theta_u
+from ..state import LOCAL, RobotState
+from .base import tracking_acceleration
+from .visual import VisualTask
+
+
+class PoseTask(VisualTask):
+    def __init__(self, name: str, frame_id: int, kp: float, kd: float, weight: float, cols: slice,
+                 nv: int, use_Le_dot: bool, fade_s: float, dt: float):
+        super().__init__(name, weight, cols, 6, nv, fade_s, dt)
+        self.frame_id = frame_id
+        self.kp, self.kd = kp, kd
+        self.use_Le_dot = use_Le_dot
+        self.T_d_p: pin.SE3 | None = None
+
+    def set_relative_pose(self, T_d_p: pin.SE3 | None) -> None:
+        """The measured pose of p in the goal frame d (None: not measured this tick)."""
+        if T_d_p is not None:
+            self.T_d_p = T_d_p
+        self._set_visible(T_d_p is not None)
+
+    def has_feature(self) -> bool:
+        return self.T_d_p is not None
+
+    def error(self, state: RobotState | None = None) -> np.ndarray:
+        if self.T_d_p is None:
+            return np.full(6, np.nan)
+        return np.concatenate([self.T_d_p.translation, theta_u(self.T_d_p.rotation)])
+
+    def terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        R_d_p = self.T_d_p.rotation
+        e = self.error()
+        Jp = state.jacobian(self.frame_id, LOCAL)
+        v_p = Jp @ state.v
+        Le = pose_interaction_matrix(R_d_p, e[3:])
+        drift = Le @ state.spatial_drift(self.frame_id, LOCAL)
+        if self.use_Le_dot:
+            drift = drift + pose_interaction_matrix_rate(R_d_p, e[3:], v_p) @ v_p
+        acc = tracking_acceleration(self.kp, self.kd, 0.0, e, 0.0, Le @ v_p)
+        return Le @ Jp, acc - drift

@@ -1,0 +1,41 @@
+"""Base of the visual servoing tasks: a measured feature that can be lost.
+
+While the feature is not measured the task fades out (its weight ramps to 0 over ``fade_s``),
+so the QP never sees a step in its cost; it fades back in when the feature is seen again.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..qp import Objective
+from ..state import RobotState
+from .base import Task
+
+
+class VisualTask(Task):
+    def __init__(self, name: str, weight: float, cols: slice, n_rows: int, nv: int, fade_s: float, dt: float):
+        super().__init__(weight, cols)
+        self.name = name
+        self.fade_step = dt / fade_s if fade_s > 0 else 1.0
+        self.fade = 0.0  # 0: faded out, 1: full weight
+        self.visible = False
+        self._zero = Objective(name, np.zeros((n_rows, nv)), np.zeros(n_rows), 0.0, cols)
+
+    def _set_visible(self, visible: bool) -> None:
+        self.visible = visible
+        step = self.fade_step if visible else -self.fade_step
+        self.fade = min(max(self.fade + step, 0.0), 1.0)
+
+    def terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
+        """(Je, ë* − drift): the least-squares rows of eq. 14."""
+        raise NotImplementedError
+
+    def objective(self, state: RobotState) -> Objective:
+        if self.fade <= 0.0 or not self.has_feature():
+            return self._zero
+        Je, r = self.terms(state)
+        return Objective(self.name, Je, r, self.weight * self.fade, self.cols)
+
+    def has_feature(self) -> bool:
+        raise NotImplementedError
