@@ -35,7 +35,9 @@ class ImagePointTask(VisualTask):
         self.feature = PointEstimate()
 
     def set_feature(self, estimate: PointEstimate) -> None:
-        self.feature = estimate
+        """The current estimate; a lost one keeps the last seen feature while the task fades."""
+        if estimate.visible:
+            self.feature = estimate
         self._set_visible(estimate.visible)
 
     def has_feature(self) -> bool:

@@ -1,0 +1,154 @@
+"""The visual tasks as QP terms: eq. 14 expanded, and their acceleration model (eq. 8) against
+finite differences of the feature along a trajectory with q̈ ≠ 0."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from vsdemo.features import (
+    point_feature_rates,
+    point_interaction_matrix,
+    point_interaction_matrix_rate,
+    theta_u,
+)
+from vsdemo.perception import PointEstimate
+from vsdemo.qp import QPLayout
+from vsdemo.state import LOCAL, RobotState
+from vsdemo.tasks.ibvs import ImagePointTask
+from vsdemo.tasks.pbvs import PoseTask
+
+H2 = 1e-4  # second-difference step [s]
+
+
+@pytest.fixture(scope="module")
+def sample(robot):
+    """Half-sitting, perturbed, with random v and q̈; a world point in front of the camera."""
+    rng = np.random.default_rng(7)
+    q = pin.integrate(robot.model, robot.neutral_half_sitting(), 0.1 * rng.standard_normal(robot.nv))
+    v = 0.5 * rng.standard_normal(robot.nv)
+    a = 2.0 * rng.standard_normal(robot.nv)
+    state = RobotState(robot)
+    state.update(q, v)
+    T_wc = state.placement(robot.camera_frame_id)
+    point_world = T_wc.act(np.array([0.15, -0.1, 1.3]))
+    return q, v, a, state, point_world
+
+
+def moved(robot, q, v, a, t):
+    """q(t) with q̇(0) = v and q̈(0) = a (exact at t = 0 on the free-flyer's SE(3) too)."""
+    return pin.integrate(robot.model, q, v * t + 0.5 * a * t * t)
+
+
+def image_point(robot, q, point_world):
+    s = RobotState(robot)
+    s.update(q, np.zeros(robot.nv))
+    X, Y, Z = s.placement(robot.camera_frame_id).actInv(point_world)
+    return np.array([X / Z, Y / Z]), Z
+
+
+def make_gaze(robot, state, point_world, use_Le_dot, kp=0.0, kd=0.0):
+    task = ImagePointTask("gaze", robot.camera_frame_id, kp, kd, 1.0, slice(0, robot.nv), robot.nv,
+                          (0.02, -0.03), use_Le_dot, 0.0, 0.005)
+    s, Z = image_point(robot, state.q, point_world)
+    task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
+    return task
+
+
+@pytest.mark.parametrize("use_Le_dot", [True, False])
+def test_ibvs_acceleration_model_matches_finite_differences(robot, sample, use_Le_dot):
+    """Je q̈ + drift (eq. 8) = ë along the trajectory; without L̇e Jp q̇ it does not."""
+    q, v, a, state, pw = sample
+    Je, r = make_gaze(robot, state, pw, use_Le_dot).terms(state)  # kp = kd = 0: r = −drift
+    predicted = Je @ a - r
+    e = [image_point(robot, moved(robot, q, v, a, t), pw)[0] for t in (-H2, 0.0, H2)]
+    fd = (e[2] - 2 * e[1] + e[0]) / H2**2
+    gap = np.max(np.abs(predicted - fd))
+    if use_Le_dot:
+        assert gap < 1e-4 * max(1.0, np.abs(fd).max()), gap
+    else:
+        assert gap > 1e-2, gap  # the L̇e term matters at these speeds: the check has teeth
+
+
+def test_ibvs_objective_is_eq14(robot, sample):
+    """H, g of the gaze objective alone equal eq. 14 written out from Le, L̇e, Jp, J̇p q̇."""
+    q, v, a, state, pw = sample
+    k, b, w = 20.0, 2 * np.sqrt(20.0), 3.0
+    task = make_gaze(robot, state, pw, True, k, b)
+    task.weight = w
+    layout = QPLayout(robot.nv, [])
+    p = layout.assemble([task.objective(state)], [], [])
+    f = task.feature
+    Jp = state.jacobian(robot.camera_frame_id, LOCAL)
+    Le = point_interaction_matrix(f.x, f.y, f.Z)
+    vc = Jp @ v
+    Le_dot = point_interaction_matrix_rate(f.x, f.y, f.Z, *point_feature_rates(f.x, f.y, f.Z, vc))
+    e = np.array([f.x, f.y]) - task.desired_xy
+    Q = Jp.T @ Le.T @ Le @ Jp
+    c = -Jp.T @ Le.T @ (k * (0 - e) + b * (0 - Le @ Jp @ v) + 0 - Le @ state.spatial_drift(robot.camera_frame_id)
+                        - Le_dot @ Jp @ v)
+    np.testing.assert_allclose(p.H, w * Q, rtol=1e-10, atol=1e-10 * np.abs(Q).max())
+    np.testing.assert_allclose(p.g, w * c, rtol=1e-10, atol=1e-10 * np.abs(c).max())
+
+
+def test_lost_feature_fades_out_and_back(robot, sample):
+    q, v, a, state, pw = sample
+    task = ImagePointTask("gaze", robot.camera_frame_id, 1, 1, 5.0, slice(0, robot.nv), robot.nv,
+                          (0, 0), True, fade_s=0.02, dt=0.005)
+    assert task.objective(state).weight == 0.0  # never seen yet
+    s, Z = image_point(robot, q, pw)
+    for _ in range(4):
+        task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
+    assert task.objective(state).weight == pytest.approx(5.0)
+    task.set_feature(PointEstimate())  # lost: NaN feature
+    assert task.objective(state).weight == pytest.approx(3.75)  # fading, last estimate kept
+    for _ in range(3):
+        task.set_feature(PointEstimate())
+    assert task.objective(state).weight == 0.0
+
+
+def pose_error(robot, q, T_world_goal, frame_id):
+    s = RobotState(robot)
+    s.update(q, np.zeros(robot.nv))
+    T = T_world_goal.actInv(s.placement(frame_id))
+    return np.concatenate([T.translation, theta_u(T.rotation)]), T
+
+
+@pytest.mark.parametrize("use_Le_dot", [True, False])
+def test_pbvs_acceleration_model_matches_finite_differences(robot, sample, use_Le_dot):
+    q, v, a, state, _ = sample
+    fid = robot.hand_frame_ids["right_hand"]
+    goal = state.placement(fid) * pin.SE3(pin.exp3(np.array([0.3, -0.2, 0.5])), np.array([0.05, 0.02, -0.04]))
+    task = PoseTask("hand", fid, 0.0, 0.0, 1.0, slice(0, robot.nv), robot.nv, use_Le_dot, 0.0, 0.005)
+    task.set_relative_pose(pose_error(robot, q, goal, fid)[1])
+    Je, r = task.terms(state)
+    predicted = Je @ a - r
+    e = [pose_error(robot, moved(robot, q, v, a, t), goal, fid)[0] for t in (-H2, 0.0, H2)]
+    fd = (e[2] - 2 * e[1] + e[0]) / H2**2
+    gap = np.max(np.abs(predicted - fd))
+    if use_Le_dot:
+        assert gap < 1e-4 * max(1.0, np.abs(fd).max()), gap
+    else:
+        assert gap > 1e-2, gap
+
+
+def test_marker_pose_from_image_matches_truth(robot):
+    """The hand marker seen by the head camera: solvePnP within 2 mm and 0.01 rad of the truth."""
+    from vsdemo.config import load_run_config
+    from vsdemo.loop import ClosedLoop
+    from vsdemo.marker import MarkerPoseEstimator
+
+    loop = ClosedLoop(load_run_config("hand_pbvs_model_error"), robot)
+    try:
+        est = MarkerPoseEstimator(loop.camera, robot.cfg.markers["right_hand"])
+        T_wc = loop.true_camera_placement()
+        image = loop.sim.render(loop.camera, T_wc)
+        pose = est.estimate(image.rgb)
+        assert pose.detected and pose.reprojection_error_px < 0.5
+        err = (T_wc.actInv(loop.true_hand_placement())).inverse() * pose.T_camera_link
+        assert np.linalg.norm(err.translation) < 0.002
+        assert np.linalg.norm(pin.log3(err.rotation)) < 0.01
+        # A hand out of view gives no pose (never a wrong one).
+        image = loop.sim.render(loop.camera, T_wc * pin.SE3(pin.exp3(np.array([0.0, 1.2, 0.0])), np.zeros(3)))
+        assert not est.estimate(image.rgb).detected
+    finally:
+        loop.close()
