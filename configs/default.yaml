@@ -16,7 +16,7 @@ sim:
 
 controller:
   solver: daqp             # daqp (exact dual active-set) | osqp (ADMM, warm-started)
-  osqp_eps: 1.0e-5         # OSQP absolute and relative tolerance
+  osqp_eps: 1.0e-6         # OSQP absolute and relative tolerance (1e-5 left q̈ off by up to 0.2)
   osqp_force_scale_N: 100.0  # OSQP solves for f / this, so forces and q̈ have similar size
   # Tracking tasks (eq. 12): kp = stiffness k [1/s²], damping_ratio ζ (b = 2 ζ √k), weight w.
   # Weights give the pseudo-hierarchy of eq. 33: CoM >> base orientation >> posture.
@@ -36,7 +36,7 @@ controller:
     friction_coefficient: 0.5        # μ of the linearized cones (below the simulator's, for margin)
     min_normal_force_N: 1.0          # per sole corner: unilateral, and keeps every corner loaded
     foot_acceleration_damping: 20.0  # contacting feet: J q̈ + J̇q̇ = −k J q̇ [1/s]
-    force_regularization_weight: 1.0e-6  # pulls forces toward an even share of the weight; tiny, or
+    force_regularization_weight: 1.0e-7  # pulls forces toward an even share of the weight; tiny, or
                                      # it trades posture for evenness (eq. 33: lowest priority)
   joint_limits:
     interactive_fraction: 0.1        # damper starts this fraction of the range from a limit
