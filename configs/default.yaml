@@ -101,3 +101,39 @@ model_error:               # paper IV-B: a joint offset in the controller's mode
   offset_rad: 0.5
 
 initial_posture: []        # [{joint, angle_rad}]: replaces half-sitting angles (start and posture ref)
+
+# Visibility inequalities (Sec. III, eq. 25-31): bounds are the image border; margins in pixels.
+# ξ, ξ_off are displacements per control step in normalized image units: ξ = 0.003 lets a feature
+# keep approaching at up to 0.6/s when it enters the interactive zone (faster than the gaze moves
+# features), so activation does not jump; ξ_off = 1e-4 then makes it recede at 0.02/s at e_s.
+fov:                       # eq. 23: keep the tracked features (target, landmark) in the image
+  enabled: false
+  safety_px: 8.0           # δ_s
+  interactive_px: 30.0     # δ_i (> δ_s)
+  xi: 0.003
+  xi_off: 1.0e-4
+  slack_weight: 1.0e+4     # eq. 15: above every task (CoM 1000), so hard in practice; yet
+                           # the QP stays feasible (1e5+ made DAQP slow: conditioning)
+  use_Le_dot: true
+occlusion:                 # eq. 24: keep the wall's sampled edge out of the image
+  enabled: false
+  safety_px: 8.0
+  interactive_px: 30.0
+  xi: 0.003
+  xi_off: 1.0e-4
+  slack_weight: 1.0e+4
+  use_Le_dot: true
+
+landmark:                  # a second tracked feature (a static sphere), detected in the image,
+  enabled: false           # not servoed: only the field-of-view constraint keeps it in view
+  position_m: [1.2, -0.25, 0.7]
+  radius_m: 0.04
+  color: green
+
+wall:                      # the occluder: a box in PyBullet, rendered in the camera image
+  enabled: false
+  center_m: [-0.3, 0.47, 1.0]
+  half_extents_m: [0.65, 0.02, 1.0]
+  edge_start_m: [0.35, 0.45, 0.6]  # its edge closest to the robot (known a priori, as in the paper)
+  edge_end_m: [0.35, 0.45, 1.8]
+  edge_points: 5           # N sampled point features (the paper); more close the gaps between them

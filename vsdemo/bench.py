@@ -63,6 +63,7 @@ def bench_solvers(duration_s: float) -> dict:
     robot = loop.robot
     loop.close()
     ctrl = WholeBodyController(robot, cfg.controller, cfg.sim.dt_control_s, loop.q0)
+    ctrl.finalize()
     exact = make_solver("daqp", ctrl.layout)
     scale = np.ones(ctrl.n_variables)
     scale[ctrl.force_cols] = cfg.controller.osqp_force_scale_N

@@ -203,3 +203,10 @@ class PinholeCamera:
         n, f = float(self.near_m), float(self.far_m)
         Z = f * n / (f - (f - n) * d)
         return Z.astype(np.float32) if Z.ndim else float(Z)
+
+
+def points_in_camera(T_world_camera, P_world) -> np.ndarray:
+    """World points (N, 3) expressed in the camera frame: Rᵀ (P − t) for T_world_camera = (R, t)
+    (a pinocchio SE3, or anything with .rotation and .translation)."""
+    P = np.asarray(P_world, dtype=float).reshape(-1, 3)
+    return (P - T_world_camera.translation) @ T_world_camera.rotation

@@ -233,6 +233,35 @@ class ModelErrorConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class ImageBoundConfig:
+    enabled: bool
+    safety_px: float = bounded(0.0, 1000.0)        # δ_s (eq. 30), converted with the intrinsics
+    interactive_px: float = bounded(0.0, 1000.0)   # δ_i > δ_s
+    xi: float = positive()                          # ξ: displacement per control step (normalized)
+    xi_off: float = nonneg()                        # ξ_off (normalized, per step)
+    slack_weight: float = positive()                # eq. 15: w of the slack; large = hard in practice
+    use_Le_dot: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class LandmarkConfig:
+    enabled: bool
+    position_m: tuple[float, float, float]
+    radius_m: float = bounded(0.005, 1.0)
+    color: Literal["green", "blue", "yellow", "magenta", "cyan"]
+
+
+@dataclasses.dataclass(frozen=True)
+class WallConfig:
+    enabled: bool
+    center_m: tuple[float, float, float]
+    half_extents_m: tuple[float, float, float]
+    edge_start_m: tuple[float, float, float]   # the edge closest to the robot (known a priori)
+    edge_end_m: tuple[float, float, float]
+    edge_points: int = bounded(2, 200)          # N point features sampled along the edge
+
+
+@dataclasses.dataclass(frozen=True)
 class PushConfig:
     enabled: bool
     time_s: float = nonneg()
@@ -256,6 +285,10 @@ class RunConfig:
     hand: HandConfig
     model_error: ModelErrorConfig
     initial_posture: list[JointAngleConfig]  # joint angles replacing half-sitting's (start + posture task)
+    fov: ImageBoundConfig
+    occlusion: ImageBoundConfig
+    landmark: LandmarkConfig
+    wall: WallConfig
 
 
 # --------------------------------------------------------------------------- loading
@@ -417,6 +450,14 @@ def _check_relations(cfg: RunConfig) -> None:
         raise ConfigError("hand.pose_source: vision needs camera.enabled")
     if cfg.hand.enabled and not cfg.hand.goals:
         raise ConfigError("hand.goals: needs at least one goal when hand.enabled")
+    for name in ("fov", "occlusion"):
+        b = getattr(cfg, name)
+        if b.interactive_px <= b.safety_px:
+            raise ConfigError(f"{name}.interactive_px: must be > safety_px ({b.safety_px}), got {b.interactive_px}")
+        if b.enabled and not cfg.camera.enabled:
+            raise ConfigError(f"{name}.enabled: needs camera.enabled")
+    if cfg.occlusion.enabled and not cfg.wall.enabled:
+        raise ConfigError("occlusion.enabled: needs wall.enabled (the occluder)")
     lo, hi = cfg.sim.fall_base_height_band_m
     if lo >= hi:
         raise ConfigError(f"sim.fall_base_height_band_m: lower must be < upper, got [{lo}, {hi}]")

@@ -25,11 +25,11 @@ from .constraints import (
     TorqueLimits,
 )
 from .constraints.torque_limits import joint_torques
-from .qp import NoSolution, QPLayout, QPProblem, make_solver
+from .qp import INF, Bounds, NoSolution, QPLayout, QPProblem, make_solver
 from .robot import Robot
 from .state import RobotState
 from .tasks import (
-    AccelerationRegularization,
+    Regularization,
     CoMTask,
     ForceRegularization,
     OrientationTask,
@@ -98,7 +98,7 @@ class WholeBodyController:
             self.com_task,
             self.base_task,
             self.posture_task,
-            AccelerationRegularization(c.acceleration_regularization, self.qdd_cols, nv),
+            Regularization(c.acceleration_regularization, self.qdd_cols, nv),
             self.force_regularization,
         ]
 
@@ -112,16 +112,39 @@ class WholeBodyController:
         self.row_constraints = [self.dynamics, self.contact_acceleration, self.friction]
         if c.joint_limits.enabled_torque_limits:
             self.row_constraints.append(TorqueLimits(self.contacts, self.n_variables, nv, robot.tau_max))
-        self.layout = QPLayout(self.n_variables, [(k.name, k.rows) for k in self.row_constraints])
-
-        # OSQP works on scaled variables: q̈ in rad/s², forces in units of osqp_force_scale_N.
-        scale = np.ones(self.n_variables)
-        scale[self.force_cols] = c.osqp_force_scale_N
-        self.solver = make_solver(c.solver, self.layout, scale=scale, eps=c.osqp_eps)
+        self.slack_bounds: list[Bounds] = []
+        self.layout: QPLayout | None = None  # fixed at the first solve (see finalize)
         self.stats = ControllerStats()
         self._timing = TickTiming()
         self.last_problem: QPProblem | None = None
+        self.last_x: np.ndarray | None = None  # the last valid QP solution (q̈, f, slacks)
         self.last_command: Command | None = None
+
+    # ------------------------------------------------------------------ set-up
+
+    def add_constraint(self, constraint, slack_weight: float | None = None) -> None:
+        """Register a row constraint before the first solve. With ``slack_weight``, every row gets
+        a slack s ≥ 0 (A x − s ≤ u) costed w/2 ‖s‖² (eq. 15): very large w keeps it hard in
+        practice while the QP stays feasible when the bound cannot be held."""
+        if self.layout is not None:
+            raise RuntimeError("add_constraint after the QP layout was fixed")
+        if slack_weight is not None:
+            cols = slice(self.n_variables, self.n_variables + constraint.rows)
+            self.n_variables = cols.stop
+            constraint.slack_cols = cols
+            self.tasks.append(Regularization(slack_weight, cols, constraint.rows, name=f"{constraint.name}_slack"))
+            self.slack_bounds.append(Bounds(f"{constraint.name}_slack", np.zeros(constraint.rows), np.full(constraint.rows, INF), cols))
+        self.row_constraints.append(constraint)
+
+    def finalize(self) -> None:
+        """Fix the QP layout (rows, variables) and set up the solver once."""
+        if self.layout is not None:
+            return
+        self.layout = QPLayout(self.n_variables, [(k.name, k.rows) for k in self.row_constraints])
+        # OSQP works on scaled variables: q̈ in rad/s², forces in units of osqp_force_scale_N.
+        scale = np.ones(self.n_variables)
+        scale[self.force_cols] = self.cfg.osqp_force_scale_N
+        self.solver = make_solver(self.cfg.solver, self.layout, scale=scale, eps=self.cfg.osqp_eps)
 
     # ------------------------------------------------------------------ one tick
 
@@ -134,12 +157,13 @@ class WholeBodyController:
 
     def build_problem(self) -> QPProblem:
         """Tasks and constraints at the current model state -> the QP (no solver call)."""
+        self.finalize()
         t0 = time.perf_counter()
         s = self.state
         self.force_regularization.set_loaded_points(self.contacts.loaded_points(), self.weight_N)
         objectives = [task.objective(s) for task in self.tasks if task.enabled and task.weight > 0]
         rows = [k.constraint(s) for k in self.row_constraints]
-        bounds = [self.joint_limits.bounds(s), self.friction.bounds()]
+        bounds = [self.joint_limits.bounds(s), self.friction.bounds(), *self.slack_bounds]
         problem = self.layout.assemble(objectives, rows, bounds)
         self._timing.assembly_s = time.perf_counter() - t0
         self.last_problem = problem
@@ -151,6 +175,7 @@ class WholeBodyController:
         t0 = time.perf_counter()
         try:
             x = self.solver.solve(problem).x
+            self.last_x = x
             qdd, forces = x[self.qdd_cols], x[self.force_cols]
             command = Command(qdd, forces, joint_torques(self.state, self.contacts, qdd, forces), True)
         except NoSolution as exc:
@@ -172,6 +197,7 @@ class WholeBodyController:
         s = self.state
         qdd = np.zeros(self.robot.nv)
         qdd[6:] = -self.cfg.fallback_damping * s.v[6:]
+        # (the solver did not run: no slack values either)
         if self.last_command is not None and self.last_command.ok:
             forces = self.last_command.forces_N
         else:

@@ -17,6 +17,7 @@ import pinocchio as pin
 
 from .camera import PinholeCamera
 from .config import ConfigError, RunConfig
+from .constraints.image_bounds import FieldOfView, OcclusionAvoidance
 from .controller import Command, WholeBodyController
 from .marker import MarkerPoseEstimator
 from .perception import Perception, PointEstimate
@@ -25,7 +26,7 @@ from .sim import Simulation, SimState
 from .targets import Move, TargetScript
 from .tasks.ibvs import ImagePointTask
 from .tasks.pbvs import PoseTask
-from .vision import ColorBlobDetector
+from .vision import MARKER_HSV_RANGES, MARKER_RGB, ColorBlobDetector
 
 def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> PointEstimate:
     """The image point (eq. 16) of a frame origin, as a feature estimate (lost when None)."""
@@ -36,6 +37,8 @@ def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> 
         return PointEstimate()
     return PointEstimate(X / Z, Y / Z, Z, visible=True)
 
+
+WALL_RGBA = (0.85, 0.82, 0.75, 1.0)
 
 # Where a hidden target goes: under the floor, out of every view.
 HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)
@@ -149,14 +152,20 @@ class ClosedLoop:
                 c.width_px, c.height_px, robot.cfg.camera_horizontal_fov_rad,
                 robot.cfg.camera_near_m, robot.cfg.camera_far_m,
             )
-            detector = ColorBlobDetector(self.camera, cfg.target.radius_m) if cfg.target.enabled else None
+            detectors = {}
+            if cfg.target.enabled:
+                detectors["target"] = ColorBlobDetector(self.camera, cfg.target.radius_m)
+            if cfg.landmark.enabled:
+                detectors["landmark"] = ColorBlobDetector(
+                    self.camera, cfg.landmark.radius_m, *MARKER_HSV_RANGES[cfg.landmark.color]
+                )
             marker = None
             if cfg.hand.enabled and cfg.hand.pose_source == "vision":
                 if cfg.hand.hand not in robot.cfg.markers:
                     raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
                 marker = MarkerPoseEstimator(self.camera, robot.cfg.markers[cfg.hand.hand])
             self.perception = Perception(
-                self.camera, c.rate_hz, self.dt, detector, cfg.vision.pixel_noise_std_px, cfg.vision.hold,
+                self.camera, c.rate_hz, self.dt, detectors, cfg.vision.pixel_noise_std_px, cfg.vision.hold,
                 cfg.seed, marker,
             )
         self.hand: PoseTask | None = None
@@ -174,6 +183,7 @@ class ClosedLoop:
                 robot.nv, h.use_Le_dot, h.fade_s, self.dt,
             )
             self.controller.tasks.append(self.hand)
+        self._build_visibility()
         if cfg.gaze.enabled:
             g = cfg.gaze
             u, v = g.desired_px if g.desired_px is not None else (self.camera.cx, self.camera.cy)
@@ -183,6 +193,42 @@ class ClosedLoop:
                 robot.nv, desired, g.use_Le_dot, g.fade_s, self.dt,
             )
             self.controller.tasks.append(self.gaze)
+
+    def _build_visibility(self) -> None:
+        """Scene objects of the visibility constraints, and the constraints (Sec. III)."""
+        cfg, robot = self.cfg, self.robot
+        self.landmark_body = self.wall_body = None
+        if cfg.landmark.enabled:
+            lm = cfg.landmark
+            self.landmark_body = self.sim.add_sphere(lm.radius_m, lm.position_m, (*MARKER_RGB[lm.color], 1.0))
+        self.wall_points_world = np.zeros((0, 3))
+        if cfg.wall.enabled:
+            w = cfg.wall
+            self.wall_body = self.sim.add_box(w.center_m, w.half_extents_m, WALL_RGBA)
+            s = np.linspace(0.0, 1.0, w.edge_points)[:, None]
+            self.wall_points_world = (1 - s) * np.asarray(w.edge_start_m) + s * np.asarray(w.edge_end_m)
+        # The features the field of view keeps in the image, in row order.
+        self.fov_features = [n for n, on in (("target", cfg.target.enabled), ("landmark", cfg.landmark.enabled)) if on]
+        self.fov: FieldOfView | None = None
+        self.occlusion: OcclusionAvoidance | None = None
+        qdd = self.controller.qdd_cols
+        if cfg.fov.enabled:
+            b = cfg.fov
+            self.fov = FieldOfView(self.camera, robot.camera_frame_id, qdd, len(self.fov_features), self.dt,
+                                   b.safety_px, b.interactive_px, b.xi, b.xi_off, b.use_Le_dot)
+            self.controller.add_constraint(self.fov, slack_weight=b.slack_weight)
+        if cfg.occlusion.enabled:
+            b = cfg.occlusion
+            self.occlusion = OcclusionAvoidance(self.camera, robot.camera_frame_id, qdd, self.wall_points_world,
+                                                self.dt, b.safety_px, b.interactive_px, b.xi, b.xi_off, b.use_Le_dot)
+            self.controller.add_constraint(self.occlusion, slack_weight=b.slack_weight)
+
+    def slack(self, constraint) -> np.ndarray:
+        """The slack the last valid QP solution used on a constraint's rows (eq. 15)."""
+        x = self.controller.last_x
+        if x is None or constraint.slack_cols is None:
+            return np.zeros(0)
+        return x[constraint.slack_cols]
 
     @property
     def t(self) -> float:
@@ -241,6 +287,9 @@ class ClosedLoop:
                 hand_pose = self.perception.link_pose.current(T_world_hand_model)
             goal = self.hand_goal(self.t)
             self.hand.set_relative_pose(goal.actInv(hand_pose) if hand_pose is not None else None)
+        if self.fov is not None:
+            points = [self.perception.points[name] for name in self.fov_features]
+            self.fov.set_points(*(np.array([getattr(p, a) for p in points]) for a in ("x", "y", "Z", "visible")))
         if self.gaze is not None:
             if self.hand is not None and self.cfg.hand.gaze_on_hand:
                 self.gaze.set_feature(_point_in_camera(T_world_camera_model, hand_pose))

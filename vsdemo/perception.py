@@ -81,26 +81,31 @@ class LinkPoseEstimate:
 
 
 class Perception:
-    """Camera schedule + target detection + pixel noise (seeded) for one camera."""
+    """Camera schedule + detection of named spheres (target, landmark) and of a link marker,
+    with seeded pixel noise, and the features' estimates between frames."""
 
-    def __init__(self, camera: PinholeCamera, rate_hz: float, dt: float, detector: ColorBlobDetector | None,
+    def __init__(self, camera: PinholeCamera, rate_hz: float, dt: float, detectors: dict[str, ColorBlobDetector],
                  noise_std_px: float, hold: str, seed: int, marker: MarkerPoseEstimator | None = None):
         self.camera = camera
         self.rate_hz = rate_hz
         self.dt = dt
-        self.detector = detector
+        self.detectors = detectors
         self.noise_std_px = noise_std_px
         self.hold = hold
         self.rng = np.random.default_rng(seed)
         self.frames = 0
-        self.lost_frames = 0
-        self.target = PointEstimate()
+        self.points = {name: PointEstimate() for name in detectors}
+        self.lost_frames = {name: 0 for name in detectors}
+        self.measurements: dict[str, TargetMeasurement] = {}
         self.marker = marker
         self.link_pose = LinkPoseEstimate(hold)
         self.marker_lost_frames = 0
         self.last_image: CameraImage | None = None
-        self.last_measurement: TargetMeasurement | None = None
         self.last_marker_pose: MarkerPose | None = None
+
+    @property
+    def target(self) -> PointEstimate:
+        return self.points["target"]
 
     def frame_due(self, tick: int) -> bool:
         """True at the first tick at or after each frame time k / rate_hz."""
@@ -109,11 +114,20 @@ class Perception:
 
     def process(self, image: CameraImage, t: float, T_world_camera_model: pin.SE3 | None = None,
                 T_world_link_model: pin.SE3 | None = None) -> None:
-        """A new frame: detect the target and/or the marker (with seeded pixel noise)."""
+        """A new frame: detect every sphere and the marker (with seeded pixel noise)."""
         self.frames += 1
         self.last_image = image
-        if self.detector is not None:
-            self._process_target(image, t)
+        for name, detector in self.detectors.items():
+            m = detector.detect(image.rgb, image.depth_m)
+            if m.detected and self.noise_std_px > 0:
+                du, dv = self.rng.normal(0.0, self.noise_std_px, size=2)
+                m.u_px += du
+                m.v_px += dv
+                m.x, m.y = (float(c) for c in self.camera.pixel_to_normalized(m.u_px, m.v_px))
+            if not m.detected:
+                self.lost_frames[name] += 1
+            self.points[name].correct(m, t)
+            self.measurements[name] = m
         if self.marker is not None:
             noise = self.rng.normal(0.0, self.noise_std_px, size=(len(self.marker.detectors), 2))
             pose = self.marker.estimate(image.rgb, noise_px=noise if self.noise_std_px > 0 else None)
@@ -122,19 +136,7 @@ class Perception:
             self.link_pose.correct(pose, T_world_camera_model, T_world_link_model)
             self.last_marker_pose = pose
 
-    def _process_target(self, image: CameraImage, t: float) -> TargetMeasurement:
-        m = self.detector.detect(image.rgb, image.depth_m)
-        if m.detected and self.noise_std_px > 0:
-            du, dv = self.rng.normal(0.0, self.noise_std_px, size=2)
-            m.u_px += du
-            m.v_px += dv
-            m.x, m.y = (float(c) for c in self.camera.pixel_to_normalized(m.u_px, m.v_px))
-        if not m.detected:
-            self.lost_frames += 1
-        self.target.correct(m, t)
-        self.last_measurement = m
-        return m
-
     def between_frames(self, v_camera: np.ndarray) -> None:
         if self.hold == "predict":
-            self.target.predict(v_camera, self.dt)
+            for point in self.points.values():
+                point.predict(v_camera, self.dt)

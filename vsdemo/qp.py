@@ -37,7 +37,9 @@ class Objective:
 
 @dataclass
 class Constraint:
-    """``lower ≤ A x[cols] ≤ upper``; an equality when ``equality`` (then lower == upper)."""
+    """``lower ≤ A x[cols] − s ≤ upper``; an equality when ``equality`` (then lower == upper).
+
+    ``slack_cols``: one slack variable per row (eq. 15), entering with −I; none when None."""
 
     name: str
     A: np.ndarray
@@ -45,6 +47,7 @@ class Constraint:
     upper: np.ndarray
     cols: slice
     equality: bool = False
+    slack_cols: slice | None = None
 
 
 @dataclass
@@ -121,6 +124,8 @@ class QPLayout:
                 raise ValueError(f"constraint {c.name}: {c.A.shape[0]} rows, layout has {rows.stop - rows.start}")
             p.A[rows] = 0.0
             p.A[rows, c.cols] = c.A
+            if c.slack_cols is not None:
+                p.A[rows, c.slack_cols] = -np.eye(rows.stop - rows.start)
             p.l[rows] = np.clip(c.lower, -INF, INF)
             p.u[rows] = np.clip(c.upper, -INF, INF)
             p.is_equality[rows] = c.equality

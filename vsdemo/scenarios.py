@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .camera import points_in_camera
 from .loop import ClosedLoop
 
 
@@ -102,7 +103,7 @@ class GazeScenario(Scenario):
                     "final_error": float(err[-1]) if len(err) and np.isfinite(err[-1]) else None,
                     "time_to_converge_s": [time_to_converge(t, err, m, e, thr) for m, e in zip(moves, ends)],
                     "move_times_s": moves,
-                    "lost_frames": loop.perception.lost_frames,
+                    "lost_frames": loop.perception.lost_frames["target"],
                     "frames": loop.perception.frames,
                     "use_Le_dot": loop.cfg.gaze.use_Le_dot,
                 }
@@ -116,6 +117,105 @@ class GazeScenario(Scenario):
             if tc is None or tc > 3.0:
                 failures.append(f"gaze move {i}: converged in {tc} s (> 3 s or never)")
         return failures
+
+
+def outside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(N,) how far [px] each pixel lies outside the image (0 inside; NaN stays NaN)."""
+    u, v = uv[..., 0], uv[..., 1]
+    return np.maximum.reduce([np.zeros_like(u), -u, u - width, -v, v - height])
+
+
+def inside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(N,) signed distance [px] to the nearest image border, positive inside."""
+    u, v = uv[..., 0], uv[..., 1]
+    return np.minimum.reduce([u, width - u, v, height - v])
+
+
+class VisibilityScenario(GazeScenario):
+    """Gaze with the visibility inequalities (Sec. III): field of view of the tracked features,
+    occlusion by the wall. All metrics use the TRUE projection (simulator camera pose), so a
+    feature that left the image, or a wall point that entered it, counts even if the controller
+    did not see it; they are computed whether or not the constraints are enabled."""
+
+    def __init__(self, loop: ClosedLoop):
+        super().__init__(loop)
+        self.fov_inside_px: list[np.ndarray] = []   # per tick: features' distance inside the image
+        self.wall_inside_px: list[np.ndarray] = []  # per tick: wall points' distance inside
+        self.active = {"fov": [], "occlusion": []}
+        self.slack = {"fov": [], "occlusion": []}
+        self.occluded: list[tuple[float, bool]] = []  # per camera frame: (t, target covered by the wall)
+        self._frames_seen = 0
+
+    def after_tick(self) -> None:
+        super().after_tick()
+        loop = self.loop
+        cam = loop.camera
+        T = loop.true_camera_placement()
+        features = []
+        for name in loop.fov_features:
+            body = loop.sim.target if name == "target" else loop.landmark_body
+            features.append(T.actInv(loop.sim.body_position(body)))
+        if features:
+            self.fov_inside_px.append(inside_image_px(cam.project(np.array(features)), cam.width, cam.height))
+        if len(loop.wall_points_world):
+            P = points_in_camera(T, loop.wall_points_world)
+            uv = cam.project(P)  # NaN behind the camera: never "inside"
+            self.wall_inside_px.append(inside_image_px(uv, cam.width, cam.height))
+        for name in ("fov", "occlusion"):
+            c = getattr(loop, name)
+            if c is not None:
+                self.active[name].append(bool(c.active.any()))
+                slack = loop.slack(c)
+                self.slack[name].append(float(slack.max()) if slack.size else 0.0)
+        p = loop.perception
+        if p.frames != self._frames_seen and loop.wall_body is not None:
+            self._frames_seen = p.frames
+            self.occluded.append((loop.t - loop.dt, self._target_covered_by_wall(p.last_image, T)))
+
+    def _target_covered_by_wall(self, image, T_world_camera) -> bool:
+        """The rendered wall covers the target's true centre (segmentation of the frame)."""
+        P = T_world_camera.actInv(self.loop.sim.target_position())
+        if P[2] <= 0:
+            return False
+        u, v = self.loop.camera.project(P)
+        cam = self.loop.camera
+        if not (0 <= u < cam.width and 0 <= v < cam.height):
+            return False
+        return int(image.segmentation[int(v), int(u)]) == self.loop.wall_body
+
+    def metrics(self) -> dict:
+        out = super().metrics()
+        loop = self.loop
+        gaze = out["tasks"]["gaze"]
+        t = np.asarray(self.t)
+        err = np.max(np.abs(np.asarray(self.error_xy, dtype=float).reshape(-1, 2)), axis=1)
+        last = t >= t[-1] - 2.0
+        gaze["error_range_last_2s"] = float(np.nanmax(err[last]) - np.nanmin(err[last])) if last.any() else None
+        first = next((tc + m for tc, m in zip(gaze["time_to_converge_s"], gaze["move_times_s"]) if tc is not None), None)
+        constraints = {}
+        if self.fov_inside_px:
+            inside = np.array(self.fov_inside_px)
+            constraints["fov"] = self._constraint_metrics("fov", np.nan_to_num(-inside, nan=0.0), inside)
+        if self.wall_inside_px:
+            inside = np.nan_to_num(np.array(self.wall_inside_px), nan=-np.inf)
+            c = self._constraint_metrics("occlusion", inside, -inside)
+            c["occluded_frames"] = sum(o for _, o in self.occluded)
+            c["occluded_frames_after_first_convergence"] = (
+                sum(o for t_o, o in self.occluded if t_o >= first) if first is not None else None
+            )
+            constraints["occlusion"] = c
+        out["constraints"] = constraints
+        out["final_joint_angles_rad"] = dict(zip(loop.robot.joint_names, map(float, loop.last_state.q[7:])))
+        return out
+
+    def _constraint_metrics(self, name: str, violation_px: np.ndarray, margin_px: np.ndarray) -> dict:
+        return {
+            "enabled": getattr(self.loop, name) is not None,
+            "max_violation_px": float(max(0.0, np.max(violation_px))),
+            "min_margin_px": float(np.min(margin_px)),
+            "active_fraction": float(np.mean(self.active[name])) if self.active[name] else 0.0,
+            "max_slack": float(max(self.slack[name], default=0.0)),
+        }
 
 
 class HandScenario(Scenario):
@@ -179,6 +279,8 @@ SCENARIOS: dict[str, type[Scenario]] = {
     "stand": Scenario,
     "push": Scenario,
     "gaze": GazeScenario,
+    "gaze_occlusion": VisibilityScenario,
+    "fov": VisibilityScenario,
     "hand_pbvs_model_error": HandScenario,
 }
 

@@ -202,17 +202,30 @@ class Simulation:
 
     # ------------------------------------------------------------------ scene objects, camera
 
-    def add_target(self, radius_m: float, position_m, rgba=TARGET_RGBA) -> int:
-        """A visual-only sphere (no mass, no collision): the target the camera looks at."""
+    def add_sphere(self, radius_m: float, position_m, rgba) -> int:
+        """A visual-only sphere (no mass, no collision), e.g. a target or a landmark."""
         visual = self._p.createVisualShape(pybullet.GEOM_SPHERE, radius=radius_m, rgbaColor=list(rgba))
-        self.target = self._p.createMultiBody(0, -1, visual, basePosition=list(position_m))
+        return self._p.createMultiBody(0, -1, visual, basePosition=list(position_m))
+
+    def add_box(self, center_m, half_extents_m, rgba) -> int:
+        """A static box with collision (a wall)."""
+        collision = self._p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half_extents_m))
+        visual = self._p.createVisualShape(pybullet.GEOM_BOX, halfExtents=list(half_extents_m), rgbaColor=list(rgba))
+        return self._p.createMultiBody(0, collision, visual, basePosition=list(center_m))
+
+    def add_target(self, radius_m: float, position_m, rgba=TARGET_RGBA) -> int:
+        """The target the camera looks at (the paper's interactive marker)."""
+        self.target = self.add_sphere(radius_m, position_m, rgba)
         return self.target
 
     def move_target(self, position_m) -> None:
         self._p.resetBasePositionAndOrientation(self.target, list(position_m), [0, 0, 0, 1])
 
+    def body_position(self, body: int) -> np.ndarray:
+        return np.asarray(self._p.getBasePositionAndOrientation(body)[0])
+
     def target_position(self) -> np.ndarray:
-        return np.asarray(self._p.getBasePositionAndOrientation(self.target)[0])
+        return self.body_position(self.target)
 
     def render(self, camera: PinholeCamera, T_world_camera: pin.SE3, shadows: bool = False) -> CameraImage:
         return render_camera(self.client, camera, T_world_camera.homogeneous, shadow=shadows)

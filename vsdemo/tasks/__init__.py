@@ -12,7 +12,7 @@ from .base import Task, tracking_acceleration
 from .com import CoMTask
 from .orientation import OrientationTask
 from .posture import PostureTask
-from .regularization import AccelerationRegularization, ForceRegularization
+from .regularization import Regularization, ForceRegularization
 
 __all__ = [
     "Task",
@@ -20,6 +20,6 @@ __all__ = [
     "CoMTask",
     "OrientationTask",
     "PostureTask",
-    "AccelerationRegularization",
+    "Regularization",
     "ForceRegularization",
 ]

@@ -9,15 +9,15 @@ from ..state import RobotState
 from .base import Task
 
 
-class AccelerationRegularization(Task):
-    """``w/2 ‖q̈‖²``: keeps H positive definite in directions no task sees."""
+class Regularization(Task):
+    """``w/2 ‖x[cols]‖²``: keeps H positive definite in directions no task sees (q̈), or costs
+    slack variables (eq. 15)."""
 
-    name = "qdd_regularization"
-
-    def __init__(self, weight: float, cols: slice, nv: int):
+    def __init__(self, weight: float, cols: slice, n: int, name: str = "qdd_regularization"):
         super().__init__(weight, cols)
-        self._J = np.eye(nv)
-        self._r = np.zeros(nv)
+        self.name = name
+        self._J = np.eye(n)
+        self._r = np.zeros(n)
 
     def objective(self, state: RobotState) -> Objective:
         return Objective(self.name, self._J, self._r, self.weight, self.cols)

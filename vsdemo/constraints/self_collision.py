@@ -1,0 +1,363 @@
+"""Self-collision avoidance: a velocity damper on the distance between chosen pairs of bodies.
+
+Geometry. One convex hull per rigid body of the REDUCED model (the fingers, locked, belong to the
+wrist), built from the processed URDF's collision meshes (``pin.buildGeomFromUrdf`` on
+``robot.model``: every mesh of the body, expressed in its joint frame, merged, hulled with
+scipy's Qhull; the PyPI coal is built without Qhull), held in a ``pin.GeometryModel`` whose
+collision pairs are the configured pairs. Why hulls and not the raw meshes or fitted capsules
+(measured on the 15 default pairs, half-sitting, 2-core machine):
+
+- raw collision meshes (BVH, 111 mesh-mesh pairs): ~1.1 ms per tick, the whole tick budget, and
+  no signed distance once the meshes interpenetrate;
+- convex hulls (54-189 vertices per body): all 15 distances in ~8 µs in C++
+  (``updateGeometryPlacements`` + ``computeDistances``), GJK with EPA for a signed distance when
+  they overlap; the hull is what PyBullet itself collides for a mesh on a moving link, so it
+  is faithful to the meshes (it only fills their concavities, conservatively);
+- capsules would be as cheap but fatten the boxy chest (0.20 x 0.35 x 0.44 m) by several cm
+  where the hands work.
+
+The per-tick cost is then Python: reading the results (~1 µs per pair) and, for the ACTIVE pairs
+only, two point Jacobians and drifts (~10 µs per pair); see the test's printed costs.
+
+Constraint. For pair (a, b), d the signed distance, p_a, p_b the witness points and
+n = (p_b − p_a)/d the unit normal (coal's, also defined in penetration, where d < 0 and
+p_b − p_a = d n still holds), the rate of the distance is that of the witness points seen as
+points fixed in their bodies:
+
+    ḋ = nᵀ (v_pb − v_pa) = nᵀ (J_b − J_a) q̇            (J: world-aligned point Jacobians)
+
+which is exact (the witness points' sliding on the surfaces and the turning of n do not change d
+to first order). The acceleration used is
+
+    d̈ ≈ nᵀ (J_b − J_a) q̈ + nᵀ (J̇_b q̇ − J̇_a q̇)        (J̇ q̇: classical acceleration of the
+                                                        body-fixed points at q̈ = 0)
+
+and what it neglects, all quadratic in the velocity, is
+
+    ṅᵀ (v_pb − v_pa) + nᵀ [ω_b × (ṗ_b − v_pb) − ω_a × (ṗ_a − v_pa)]
+
+(ṅ: the normal turning; ṗ − v_p: a witness point sliding over its body). Over one 5 ms step
+these are tiny; for a relative translation the first is ≥ 0 (distance between convex sets is
+convex in a translation), so neglecting it is conservative.
+
+Velocity damper on the next velocity (the form of joint_limits.py), while d < d_i:
+
+    ḋ + Δt d̈ ≥ −ξ (d − d_s)/(d_i − d_s)
+    ⇔   nᵀ(J_b − J_a) q̈ ≥ (−ξ ratio − ḋ)/Δt − nᵀ(J̇_b q̇ − J̇_a q̇),   ratio = (d − d_s)/(d_i − d_s)
+
+The approach speed allowed falls from ξ at d_i to 0 at d_s; past d_s the ratio is negative and
+the row pushes the bodies apart (ratio clipped at −1: at most ξ of separation speed is asked,
+also in a deep penetration, so the row cannot demand an arbitrarily violent motion). Inactive
+rows (d ≥ d_i) keep their place with a zero row and a −INF lower bound (fixed row count).
+Upper bounds are +INF.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
+
+from ..config import ConfigError
+from ..qp import INF, Constraint
+from ..robot import Robot
+from ..state import WORLD_ALIGNED, RobotState
+
+# JVRC-1 bodies (link names of the URDF; each stands for its rigid body of the reduced model).
+# Forearm: *_ELBOW_P_S (elbow to forearm roll); hand: *_WRIST_Y_S (with the locked fingers);
+# chest: WAIST_R_S; pelvis: PELVIS_S (the root body); thigh: *_HIP_Y_S; head: NECK_P_S.
+JVRC1_DEFAULT_PAIRS: list[tuple[str, str]] = [
+    ("R_ELBOW_P_S", "WAIST_R_S"),
+    ("R_ELBOW_P_S", "PELVIS_S"),
+    ("R_ELBOW_P_S", "R_HIP_Y_S"),
+    ("R_WRIST_Y_S", "WAIST_R_S"),
+    ("R_WRIST_Y_S", "PELVIS_S"),
+    ("R_WRIST_Y_S", "R_HIP_Y_S"),
+    ("R_WRIST_Y_S", "NECK_P_S"),
+    ("L_ELBOW_P_S", "WAIST_R_S"),
+    ("L_ELBOW_P_S", "PELVIS_S"),
+    ("L_ELBOW_P_S", "L_HIP_Y_S"),
+    ("L_WRIST_Y_S", "WAIST_R_S"),
+    ("L_WRIST_Y_S", "PELVIS_S"),
+    ("L_WRIST_Y_S", "L_HIP_Y_S"),
+    ("L_WRIST_Y_S", "NECK_P_S"),
+    ("R_WRIST_Y_S", "L_WRIST_Y_S"),
+]
+
+GJK_TOLERANCE = 1e-10  # coal's default 1e-6 stops GJK early enough to spoil the distance's gradient
+EPA_TOLERANCE = 1e-10
+
+
+def default_pairs(robot: Robot | None = None) -> list[tuple[str, str]]:
+    """The default JVRC-1 pairs (arms vs torso and thighs, hands vs head, hand vs hand); with a
+    robot, every link is checked to exist and to carry collision geometry."""
+    pairs = list(JVRC1_DEFAULT_PAIRS)
+    if robot is not None:
+        bodies = _collision_vertices(robot)
+        for a, b in pairs:
+            for link in (a, b):
+                if bodies.get(body_joint(robot, link)) is None:
+                    raise ConfigError(f"self-collision link {link!r}: its body has no collision geometry")
+    return pairs
+
+
+def body_joint(robot: Robot, link: str) -> int:
+    """The joint (rigid body of the reduced model) a link belongs to."""
+    model = robot.model
+    if not model.existFrame(link):
+        raise ConfigError(f"robot {robot.cfg.name}: self-collision link {link!r} is not a frame of the model")
+    return model.frames[model.getFrameId(link)].parentJoint
+
+
+def _collision_vertices(robot: Robot) -> dict[int, np.ndarray]:
+    """Collision-mesh vertices of every body of the reduced model, in its joint frame."""
+    geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+    out: dict[int, list[np.ndarray]] = {}
+    for go in geom.geometryObjects:
+        g = go.geometry
+        if hasattr(g, "vertices"):
+            V = np.asarray(g.vertices(), dtype=float)
+        elif hasattr(g, "halfSide"):  # box (the soles)
+            V = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * g.halfSide
+        else:
+            continue
+        M = go.placement
+        out.setdefault(go.parentJoint, []).append(V @ M.rotation.T + M.translation)
+    return {j: np.vstack(v) for j, v in out.items()}
+
+
+def _convex_hull(points: np.ndarray):
+    import coal
+
+    hull = ConvexHull(points)
+    index = {v: k for k, v in enumerate(hull.vertices)}
+    vertices = coal.StdVec_Vec3s()
+    vertices.extend([np.array(points[v]) for v in hull.vertices])
+    triangles = coal.StdVec_Triangle()
+    triangles.extend([coal.Triangle(index[a], index[b], index[c]) for a, b, c in hull.simplices])
+    return coal.Convex(vertices, triangles), len(hull.vertices)
+
+
+def build_collision_model(robot: Robot, links: list[str]) -> tuple[pin.GeometryModel, dict[int, int]]:
+    """A GeometryModel of the reduced model: one convex hull per body that ``links`` name.
+
+    Returns the model and joint id -> geometry index. Hull vertices are in the joint frame
+    (placement identity)."""
+    vertices = _collision_vertices(robot)
+    gm = pin.GeometryModel()
+    geom_of_joint: dict[int, int] = {}
+    for link in links:
+        jid = body_joint(robot, link)
+        if jid in geom_of_joint:
+            continue
+        if jid not in vertices:
+            raise ConfigError(f"self-collision link {link!r}: its body has no collision geometry")
+        hull, _ = _convex_hull(vertices[jid])
+        name = f"{robot.model.names[jid]}_hull"
+        go = pin.GeometryObject(name, jid, robot.model.getFrameId(link), pin.SE3.Identity(), hull)
+        geom_of_joint[jid] = gm.addGeometryObject(go)
+    return gm, geom_of_joint
+
+
+class SelfCollision:
+    """Velocity dampers on the distances of ``pairs`` (see the module docstring).
+
+    Per tick, after :meth:`constraint`: ``distances_m`` (signed), ``active``, ``normals``
+    (a→b), ``witness_a_m``, ``witness_b_m`` (world), and for the active pairs
+    ``distance_rates_m_s`` (ḋ), ``jacobian`` rows nᵀ(J_b − J_a) and ``drift`` nᵀ(J̇_b − J̇_a)q̇
+    (zero for inactive pairs). :meth:`distance_terms` computes the last three for every pair.
+    """
+
+    name = "self_collision"
+
+    def __init__(self, robot: Robot, pairs: list[tuple[str, str]], qdd_cols: slice, dt: float,
+                 safety_distance_m: float, interactive_distance_m: float, damper_gain_m_s: float):
+        if not 0.0 <= safety_distance_m < interactive_distance_m:
+            raise ConfigError(
+                "self-collision: need 0 <= safety_distance_m < interactive_distance_m, got "
+                f"{safety_distance_m}, {interactive_distance_m}"
+            )
+        if damper_gain_m_s <= 0.0 or dt <= 0.0:
+            raise ConfigError("self-collision: damper_gain_m_s and dt must be > 0")
+        self.model = robot.model
+        self.pairs = [tuple(p) for p in pairs]
+        self.cols = qdd_cols
+        self.dt = dt
+        self.d_s = safety_distance_m
+        self.d_i = interactive_distance_m
+        self.xi = damper_gain_m_s
+        self.rows = len(self.pairs)
+
+        joints = [(body_joint(robot, a), body_joint(robot, b)) for a, b in self.pairs]
+        seen = set()
+        for (a, b), (ja, jb) in zip(self.pairs, joints):
+            if ja == jb:
+                raise ConfigError(f"self-collision pair ({a}, {b}): both links are the same rigid body")
+            key = frozenset((ja, jb))
+            if key in seen:
+                raise ConfigError(f"self-collision pair ({a}, {b}): listed twice")
+            seen.add(key)
+        links = [link for pair in self.pairs for link in pair]
+        self.geom_model, geom_of_joint = build_collision_model(robot, links)
+        for ja, jb in joints:
+            self.geom_model.addCollisionPair(pin.CollisionPair(geom_of_joint[ja], geom_of_joint[jb]))
+        self.geom_data = pin.GeometryData(self.geom_model)
+        # Body (joint) of coal's object 1 and 2 of each pair, read back from the model.
+        self._joints = []
+        for cp in self.geom_model.collisionPairs:
+            objects = self.geom_model.geometryObjects
+            self._joints.append((objects[cp.first].parentJoint, objects[cp.second].parentJoint))
+        if [frozenset(j) for j in self._joints] != [frozenset(j) for j in joints]:
+            raise RuntimeError("self-collision: the geometry model reordered the pairs")
+        for req in self.geom_data.distanceRequests:
+            req.enable_signed_distance = True
+            req.gjk_tolerance = GJK_TOLERANCE
+            req.epa_tolerance = EPA_TOLERANCE
+        self._results = list(self.geom_data.distanceResults)
+
+        n, nv = self.rows, qdd_cols.stop - qdd_cols.start
+        self.nv = nv
+        self.distances_m = np.full(n, np.inf)
+        self.active = np.zeros(n, dtype=bool)
+        self.valid = np.ones(n, dtype=bool)  # False: coal gave a non-finite answer this tick
+        self.distance_rates_m_s = np.zeros(n)
+        self.jacobian = np.zeros((n, nv))
+        self.drift = np.zeros(n)
+        self._lo = np.full(n, -INF)
+        self._hi = np.full(n, INF)
+        # Stacked per-body terms (one 6-row block per body of a pair) so that all rows come out of
+        # one product: jacobian = C @ J_stack, drift = C @ a_stack + quadratic, with C the
+        # (pairs, 6 bodies) weights [−n, −(r_a × n)] on body a's block and [n, r_b × n] on b's.
+        self._bodies = sorted({j for pair in self._joints for j in pair})
+        self._block = {j: 6 * i for i, j in enumerate(self._bodies)}
+        width = 6 * len(self._bodies)
+        self._J_stack = np.zeros((width, nv))
+        self._a_stack = np.zeros(width)
+        self._C = np.zeros((n, width))
+        self._C_flat = self._C.reshape(-1)
+        self._C_index = np.array([
+            k * width + c
+            for k, (ja, jb) in enumerate(self._joints)
+            for c in [*range(self._block[ja], self._block[ja] + 6), *range(self._block[jb], self._block[jb] + 6)]
+        ])
+        self._body_cache: dict[int, tuple] = {}
+        self._witness: list[tuple | None] = [None] * n  # (p_a, p_b, n) as read from coal
+        self._all = list(range(n))
+        self._rows_set = False
+
+    @property
+    def witness_a_m(self) -> np.ndarray:
+        """(rows, 3) witness points on body a, world [m] (NaN where not evaluated this tick)."""
+        return self._witness_array(0)
+
+    @property
+    def witness_b_m(self) -> np.ndarray:
+        return self._witness_array(1)
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(rows, 3) unit normals a → b (NaN where not evaluated this tick)."""
+        return self._witness_array(2)
+
+    def _witness_array(self, i: int) -> np.ndarray:
+        return np.array([w[i] if w is not None else [np.nan] * 3 for w in self._witness])
+
+    # ------------------------------------------------------------------ per tick
+    #
+    # Small-vector numpy calls cost ~0.5-1 µs each (np.cross ~20 µs) on this machine, so the
+    # per-pair work is plain Python arithmetic and all rows come out of one matrix product.
+
+    def _distances(self, state: RobotState) -> list[float]:
+        """Signed distances of all pairs at ``state`` (one C++ batch over the pairs)."""
+        pin.updateGeometryPlacements(self.model, state.data, self.geom_model, self.geom_data)
+        pin.computeDistances(self.geom_model, self.geom_data)
+        d = [res.min_distance for res in self._results]
+        self.distances_m[:] = d
+        self._body_cache.clear()
+        self._witness = [None] * self.rows
+        return d
+
+    def _body(self, state: RobotState, jid: int) -> tuple:
+        """(origin, ω) of body jid as lists; its world-aligned Jacobian and classical acceleration
+        [a_o; α] (at q̈ = 0) written into the stacks. Once per body and tick."""
+        terms = self._body_cache.get(jid)
+        if terms is None:
+            model, data = self.model, state.data
+            b = self._block[jid]
+            self._J_stack[b:b + 6] = pin.getJointJacobian(model, data, jid, WORLD_ALIGNED)
+            self._a_stack[b:b + 6] = pin.getClassicalAcceleration(model, data, jid, WORLD_ALIGNED).vector
+            w = pin.getVelocity(model, data, jid, WORLD_ALIGNED).angular.tolist()
+            terms = (data.oMi[jid].translation.tolist(), w)
+            self._body_cache[jid] = terms
+        return terms
+
+    def _evaluate(self, state: RobotState, indices: list[int]) -> None:
+        """Rows, drifts and rates of the pairs ``indices`` (the others get zeros); ``valid``
+        False for a pair coal answered with a non-finite or non-unit result."""
+        coefficients = [0.0] * (12 * self.rows)
+        quadratic = [0.0] * self.rows
+        for k in indices:
+            res = self._results[k]
+            pa, pb, n = res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist(), res.normal.tolist()
+            n0, n1, n2 = n
+            check = pa[0] + pa[1] + pa[2] + pb[0] + pb[1] + pb[2]
+            if not (abs(n0 * n0 + n1 * n1 + n2 * n2 - 1.0) < 1e-6 and check - check == 0.0):
+                self.valid[k] = False  # NaN fails every comparison; inf - inf is NaN
+                continue
+            self.valid[k] = True
+            self._witness[k] = (pa, pb, n)
+            weights = []
+            quad = 0.0
+            for sign, jid, p in ((-1.0, self._joints[k][0], pa), (1.0, self._joints[k][1], pb)):
+                (o0, o1, o2), (w0, w1, w2) = self._body(state, jid)
+                r0, r1, r2 = p[0] - o0, p[1] - o1, p[2] - o2
+                c0, c1, c2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0  # r × n
+                # nᵀ v_p = nᵀ(v_o + ω × r) = nᵀ v_o + (r × n)ᵀ ω; the same weights on [a_o; α]
+                weights += [sign * n0, sign * n1, sign * n2, sign * c0, sign * c1, sign * c2]
+                # ... plus nᵀ(ω × (ω × r)) of the classical acceleration a_o + α × r + ω × (ω × r)
+                quad += sign * ((n0 * w0 + n1 * w1 + n2 * w2) * (w0 * r0 + w1 * r1 + w2 * r2)
+                                - (w0 * w0 + w1 * w1 + w2 * w2) * (n0 * r0 + n1 * r1 + n2 * r2))
+            coefficients[12 * k:12 * k + 12] = weights
+            quadratic[k] = quad
+        self._C_flat[self._C_index] = coefficients
+        np.matmul(self._C, self._J_stack, out=self.jacobian)
+        np.matmul(self._C, self._a_stack, out=self.drift)
+        self.drift += quadratic
+        np.matmul(self.jacobian, state.v, out=self.distance_rates_m_s)
+        self._rows_set = True
+
+    def compute_distances(self, state: RobotState) -> np.ndarray:
+        """Signed distances of all pairs only (no rows). Array owned by this object."""
+        self._distances(state)
+        return self.distances_m
+
+    def distance_terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(d, ∂d/∂q (rows, nv), drift nᵀ(J̇_b − J̇_a)q̇, ḋ) of EVERY pair at ``state`` (rows of
+        pairs coal could not answer are zero, ``valid`` False). Arrays owned by this object."""
+        self._distances(state)
+        self._evaluate(state, self._all)
+        return self.distances_m, self.jacobian, self.drift, self.distance_rates_m_s
+
+    def constraint(self, state: RobotState) -> Constraint:
+        d = self._distances(state)
+        near = [k for k in self._all if d[k] < self.d_i]
+        if near:
+            self._evaluate(state, near)
+            active = self.active
+            active[:] = False
+            active[near] = True
+            active &= self.valid
+            ratio = np.maximum((self.distances_m - self.d_s) / (self.d_i - self.d_s), -1.0)
+            lower = (-self.xi * ratio - self.distance_rates_m_s) / self.dt - self.drift
+            self._lo[:] = np.where(active, lower, -INF)
+        else:
+            self.active[:] = False
+            self._lo[:] = -INF
+            if self._rows_set:
+                self.jacobian[:] = 0.0
+                self.drift[:] = 0.0
+                self.distance_rates_m_s[:] = 0.0
+                self._rows_set = False
+        return Constraint(self.name, self.jacobian, self._lo, self._hi, self.cols)
