@@ -31,11 +31,42 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder of a headless run (created; must be new or empty)")
     p.add_argument("--overwrite", action="store_true", help="allow a non-empty --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--video", action="store_true", help="headless: also record camera.mp4, external.mp4, preview.gif")
     p.add_argument("--host", default="127.0.0.1", help="UI bind address (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="UI port")
     return p
 
+def _results_command(argv: list[str]) -> int:
+    """``report DIR`` and ``compare DIR1 DIR2``."""
+    from .headless import compare, report
+
+    command, dirs = argv[0], argv[1:]
+    wanted = {"report": 1, "compare": 2}[command]
+    if len(dirs) != wanted or any(d.startswith("-") for d in dirs):
+        usage = "report DIR" if command == "report" else "compare DIR1 DIR2"
+        print(f"error: usage: python app.py {usage}", file=sys.stderr)
+        return EXIT_USAGE
+    for d in dirs:
+        if not (Path(d) / "summary.json").is_file() and not (Path(d) / "log").is_dir():
+            print(f"error: {d}: not a recorded run (no summary.json or log/)", file=sys.stderr)
+            return EXIT_USAGE
+    try:
+        if command == "report":
+            summary = report(Path(dirs[0]))
+            print(f"{dirs[0]}: summary.json and figures regenerated from the log "
+                  f"({summary['sim_time_s']:.2f} s)")
+        else:
+            print(compare(Path(dirs[0]), Path(dirs[1])))
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return EXIT_USAGE
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in ("report", "compare"):
+        return _results_command(argv)
     args = make_parser().parse_args(argv)
     try:
         if args.list_scenarios:
@@ -61,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             out = prepare_output_dir(args.out, args.overwrite)
             from .headless import run_headless
 
-            summary = run_headless(cfg, out, show_progress=not args.quiet)
+            summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video)
             verdict = "passed" if summary["success"]["passed"] else "FAILED: " + "; ".join(summary["success"]["failures"])
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
                   f"RTF {summary['realtime_factor']:.2f}, success {verdict}")

@@ -1,7 +1,13 @@
-"""Headless runs: a scenario as fast as the machine allows, with progress and a summary."""
+"""Headless recorded runs: a scenario as fast as the machine allows, with progress, a chunked
+log, the summary, the figures and (optionally) videos; ``report`` and ``compare`` on results.
+
+Nothing is lost: the log is flushed every second of sim time; Ctrl-C finishes the summary and
+the figures from what was recorded (``"complete": false``) and exits cleanly.
+"""
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -9,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig
+from .config import RunConfig, load_run_config
 from .loop import ClosedLoop
-from .record import write_config, write_json_atomic
-from .scenarios import make_scenario
+from .record import Recorder, balance_metrics, write_config, write_json_atomic
+from .scenarios import make_scenario, scenario_class
+
+# Summary fields that measure the machine, not the run (excluded from repeatability checks).
+TIMING_FIELDS = ("wall_time_s", "realtime_factor", "tick_ms", "tick_split_ms")
 
 
 class Progress:
@@ -46,23 +55,34 @@ class Progress:
             self.stream.flush()
 
 
-def summarize(loop: ClosedLoop, scenario, complete: bool, stopped_reason: str) -> dict:
-    ctrl = loop.controller
-    timings = ctrl.stats.timings
-    total_ms = np.array([t.total_s for t in timings]) * 1e3 if timings else np.zeros(1)
-    mon = loop.monitor
+def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
+    """summary.json (schema in vsdemo/record.py) from the log and the run's own facts
+    (``run``: complete, stopped_reason, fall, timings)."""
     summary = {
-        "complete": complete,
-        "stopped_reason": stopped_reason,
-        "scenario": loop.cfg.scenario,
-        "robot": loop.cfg.robot,
-        "command": loop.cfg.sim.command,
-        "solver": loop.cfg.controller.solver,
-        "seed": loop.cfg.seed,
-        "fell": mon.fall.fell,
-        "fall_reason": mon.fall.reason,
-        "fall_time_s": mon.fall.t,
-        "sim_time_s": loop.t,
+        "complete": run["complete"],
+        "stopped_reason": run["stopped_reason"],
+        "scenario": cfg.scenario,
+        "robot": cfg.robot,
+        "command": cfg.sim.command,
+        "solver": cfg.controller.solver,
+        "seed": cfg.seed,
+        "fell": bool(np.any(log["truth.fell"])) if log else False,
+        "fall_reason": run.get("fall_reason", ""),
+        "fall_time_s": run.get("fall_time_s"),
+        "sim_time_s": float(log["t"][-1] + cfg.sim.dt_control_s) if log else 0.0,
+        **{k: run[k] for k in TIMING_FIELDS if k in run},
+    }
+    if log:
+        summary.update(balance_metrics(log))
+        summary.update(scenario_class(cfg).metrics(log, cfg))
+    summary["final_joint_angles_rad"] = run.get("final_joint_angles_rad", {})
+    return summary
+
+
+def _timing_fields(loop: ClosedLoop) -> dict:
+    timings = loop.controller.stats.timings
+    total_ms = np.array([t.total_s for t in timings]) * 1e3 if timings else np.zeros(1)
+    return {
         "wall_time_s": loop.wall_time_s,
         "realtime_factor": loop.t / loop.wall_time_s if loop.wall_time_s > 0 else 0.0,
         "tick_ms": {"median": float(np.median(total_ms)), "p99": float(np.percentile(total_ms, 99))},
@@ -70,35 +90,31 @@ def summarize(loop: ClosedLoop, scenario, complete: bool, stopped_reason: str) -
             part: float(np.median([getattr(t, part + "_s") for t in timings]) * 1e3) if timings else 0.0
             for part in ("model", "assembly", "solve")
         },
-        "qp_failures": ctrl.stats.qp_failures,
-        "max_foot_slip_m": mon.max_foot_slip_m,
-        "min_support_margin_m": _finite_or_none(mon.min_support_margin_m),
-        "max_com_error_m": mon.max_com_error_m,
     }
-    summary.update(scenario.metrics())
-    failures = scenario.success_failures(summary)
-    summary["success"] = {"passed": not failures, "failures": failures}
-    return summary
 
 
-def _finite_or_none(x: float):
-    return float(x) if np.isfinite(x) else None
-
-
-def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: bool = True) -> dict:
-    """Run ``cfg`` for ``cfg.duration_s``; write config.yaml and summary.json into ``out_dir``."""
+def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: bool = True,
+                 video: bool = False) -> dict:
+    """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there."""
     loop = ClosedLoop(cfg)
     scenario = make_scenario(loop)
     if out_dir is not None:
         write_config(out_dir, cfg)
+    recorder = Recorder(loop, scenario, out_dir)
+    videos = None
+    if video and out_dir is not None:
+        from .filming import RunVideos
+
+        videos = RunVideos(loop, out_dir)
     n_ticks = round(cfg.duration_s / cfg.sim.dt_control_s)
     progress = Progress(cfg.duration_s, show_progress)
     complete, reason = False, ""
     try:
         while loop.tick < n_ticks:
-            scenario.before_tick()
             loop.step()
-            scenario.after_tick()
+            recorder.after_tick()
+            if videos is not None:
+                videos.after_tick()
             progress.update(loop.t)
             if loop.monitor.fall.fell:
                 reason = "fell"
@@ -110,8 +126,74 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
     finally:
         progress.update(loop.t, force=True)
         progress.close()
-        summary = summarize(loop, scenario, complete, reason)
+        recorder.close()
+        if videos is not None:
+            videos.close()
+        log = recorder.log()
+        run = {
+            "complete": complete,
+            "stopped_reason": reason,
+            "fall_reason": loop.monitor.fall.reason,
+            "fall_time_s": loop.monitor.fall.t,
+            "final_joint_angles_rad": dict(zip(loop.robot.joint_names, map(float, loop.sim.read_state().q[7:]))),
+            **_timing_fields(loop),
+        }
+        summary = summarize(cfg, log, run)
+        failures = scenario.success_failures(summary) if log else ["nothing recorded"]
+        summary["success"] = {"passed": not failures, "failures": failures}
         if out_dir is not None:
             write_json_atomic(Path(out_dir) / "summary.json", summary)
+            if log:
+                scenario_class(cfg).plots(log, cfg, out_dir)
         loop.close()
     return summary
+
+
+def report(run_dir: Path) -> dict:
+    """Recompute the summary's metrics and the figures of a recorded run from its log."""
+    from .logger import read_log
+
+    run_dir = Path(run_dir)
+    cfg = load_run_config(config_file=run_dir / "config.yaml")
+    log = read_log(run_dir / "log")
+    old_path = run_dir / "summary.json"
+    old = json.loads(old_path.read_text()) if old_path.is_file() else {}
+    run = {k: old[k] for k in (*TIMING_FIELDS, "fall_reason", "fall_time_s", "final_joint_angles_rad") if k in old}
+    run["complete"] = old.get("complete", False)
+    run["stopped_reason"] = old.get("stopped_reason", "")
+    summary = summarize(cfg, log, run)
+    summary["success"] = old.get("success", {})
+    write_json_atomic(old_path, summary)
+    scenario_class(cfg).plots(log, cfg, run_dir)
+    return summary
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, list) and all(isinstance(x, (int, float)) or x is None for x in v):
+            out.update({f"{key}[{i}]": x for i, x in enumerate(v)})
+        else:
+            out[key] = v
+    return out
+
+
+def compare(dir_a: Path, dir_b: Path) -> str:
+    """A table of the summaries' metrics that differ: a, b and b − a for numbers."""
+    a = flatten(json.loads((Path(dir_a) / "summary.json").read_text()))
+    b = flatten(json.loads((Path(dir_b) / "summary.json").read_text()))
+    lines = [f"{'metric':<52} {'A':>14} {'B':>14} {'B - A':>12}"]
+    for key in sorted(set(a) | set(b)):
+        if key.startswith("final_joint_angles_rad"):
+            continue
+        va, vb = a.get(key), b.get(key)
+        if va == vb:
+            continue
+        num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb))
+        delta = f"{vb - va:+12.4g}" if num else ""
+        fmt = lambda v: f"{v:14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{str(v):>14.14}"
+        lines.append(f"{key:<52} {fmt(va)} {fmt(vb)} {delta}")
+    return "\n".join(lines)

@@ -52,25 +52,25 @@ class FallStatus:
 
 
 class BalanceMonitor:
-    """Ground-truth balance metrics: fall, foot slip, CoM vs support polygon (tests, summary)."""
+    """Ground truth of balance, each tick: fall detection, foot slip (horizontal displacement of
+    the sole centres since the start), true CoM and its margin inside the support polygon."""
 
     def __init__(self, sim: Simulation, cfg: RunConfig):
         self.sim = sim
         self.cfg = cfg
         self.fall = FallStatus()
-        self.max_foot_slip_m = 0.0
-        self.min_support_margin_m = np.inf
-        self.max_com_error_m = 0.0
         self._sole_start = sim.sole_centers()
-        self._com_start = sim.com_position()
+        self.com = sim.com_position()
+        self.foot_slip_m = 0.0
+        self.support_margin_m = self.support_margin(self.com)
 
     def update(self, state: SimState) -> None:
         sim = self.sim
-        for foot, p in sim.sole_centers().items():
-            self.max_foot_slip_m = max(self.max_foot_slip_m, float(np.linalg.norm((p - self._sole_start[foot])[:2])))
-        com = sim.com_position()
-        self.max_com_error_m = max(self.max_com_error_m, float(np.linalg.norm(com - self._com_start)))
-        self.min_support_margin_m = min(self.min_support_margin_m, self.support_margin(com))
+        self.foot_slip_m = max(
+            float(np.linalg.norm((p - self._sole_start[foot])[:2])) for foot, p in sim.sole_centers().items()
+        )
+        self.com = sim.com_position()
+        self.support_margin_m = self.support_margin(self.com)
         if self.fall.fell:
             return
         z = state.q[2]
@@ -133,6 +133,7 @@ class ClosedLoop:
         self.last_state: SimState | None = None
         self.last_command: Command | None = None
         self.wall_time_s = 0.0
+        self.camera_frame_this_tick = False
         self._build_vision()
 
     def _build_vision(self) -> None:
@@ -273,8 +274,10 @@ class ClosedLoop:
         s = self.controller.state  # already updated for this tick
         T_world_camera_model = s.placement(self.robot.camera_frame_id)
         T_world_hand_model = s.placement(self.hand_frame_id) if self.hand is not None else None
+        self.camera_frame_this_tick = False
         if self.perception is not None:
             if self.perception.frame_due(self.tick):
+                self.camera_frame_this_tick = True
                 image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
                 self.perception.process(image, self.t, T_world_camera_model, T_world_hand_model)
             else:

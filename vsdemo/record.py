@@ -19,6 +19,10 @@
     constraints.<name>.* per-constraint metrics (added by the visibility constraints)
     success             {passed: bool, failures: [str]}: the scenario's own success criteria
 
+Other outputs in the folder: ``config.yaml`` (the full resolved config), ``log/`` (the time series,
+chunked NPZ: vsdemo/logger.py documents the columns), the figures (``fig2_image_error.png``,
+``fig4_pose_error.png``, ``balance.png``, by scenario) and, with ``--video``, ``camera.mp4``
+(the robot's camera with overlays), ``external.mp4`` (a fixed external view) and ``preview.gif``.
 Every path is written inside the chosen output folder; ``summary.json`` is written atomically
 (temp file + rename) so a reader never sees half of it.
 """
@@ -29,6 +33,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from .config import to_plain
@@ -64,10 +69,77 @@ def write_config(out_dir: Path, cfg) -> None:
 
 
 def _json_default(obj):
-    import numpy as np
-
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+# --------------------------------------------------------------------------- the run's log
+
+
+class Recorder:
+    """Builds the log row of every ``decimation``-th tick: the loop's common columns (see
+    vsdemo/logger.py) and the scenario's; keeps the rows in memory (metrics are computed from
+    them) and, with an output folder, writes them as chunks as the run goes."""
+
+    def __init__(self, loop, scenario, out_dir: Path | None = None, decimation: int = 1,
+                 flush_every_s: float = 1.0):
+        from .logger import ChunkedLogWriter
+
+        self.loop = loop
+        self.scenario = scenario
+        self.decimation = decimation
+        self.rows: list[dict] = []
+        self.writer = ChunkedLogWriter(Path(out_dir) / "log", flush_every_s) if out_dir is not None else None
+
+    def after_tick(self) -> None:
+        loop = self.loop
+        if (loop.tick - 1) % self.decimation:
+            return
+        state, command, mon = loop.last_state, loop.last_command, loop.monitor
+        timing = loop.controller.stats.timings[-1]
+        row = {
+            "q": state.q,
+            "v": state.v,
+            "base_pose": state.q[:7],
+            "com_m": loop.controller.state.com,
+            "com_true_m": mon.com,
+            "forces_N": command.forces_N,
+            "qp.ok": bool(command.ok),
+            "qp.solve_ms": timing.solve_s * 1e3,
+            "tick_ms": timing.total_s * 1e3,
+            "truth.foot_slip_m": mon.foot_slip_m,
+            "truth.support_margin_m": mon.support_margin_m,
+            "truth.fell": mon.fall.fell,
+            "camera.frame": bool(loop.camera_frame_this_tick),
+        }
+        row.update(self.scenario.row())
+        t = loop.t - loop.dt
+        if self.writer is not None:
+            self.writer.append(t, row)
+        self.rows.append({"t": t, **{k: np.array(v, copy=True) for k, v in row.items()}})
+
+    def log(self) -> dict:
+        """The recorded rows as columns (the same shape :func:`vsdemo.logger.read_log` returns)."""
+        if not self.rows:
+            return {}
+        return {k: np.stack([r[k] for r in self.rows]) for k in self.rows[0]}
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def balance_metrics(log: dict) -> dict:
+    """The summary's balance fields, from the log's ground-truth columns."""
+    com = log["com_true_m"]
+    margin = log["truth.support_margin_m"]
+    finite = margin[np.isfinite(margin)]
+    return {
+        "max_foot_slip_m": float(np.max(log["truth.foot_slip_m"])),
+        "min_support_margin_m": float(np.min(finite)) if finite.size else None,
+        "max_com_error_m": float(np.max(np.linalg.norm(com - com[0], axis=1))),
+        "qp_failures": int(np.sum(~log["qp.ok"])),
+    }

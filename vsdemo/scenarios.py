@@ -1,53 +1,27 @@
-"""The paper's scenarios: scene, scripted events, metrics and success criteria.
+"""The paper's scenarios: per-tick log columns, metrics, success criteria and figures.
 
 A scenario is chosen by name (``configs/scenarios/<name>.yaml``, whose ``scenario`` field names
-the class below). The loop calls :meth:`Scenario.before_tick` each control period, so scripted
-target motion is deterministic in sim time; :meth:`metrics` adds ``tasks.*`` and
-``constraints.*`` entries to the summary; :meth:`success_failures` checks the scenario's own
-criteria (the same numbers the tests assert).
+the class below). Scripted motion is part of the config (``target.moves``, ``hand.goals``) and
+is played by the loop, so it is deterministic in sim time. Each tick a scenario adds its columns
+to the log row (:meth:`Scenario.row`): the controller's view (``tasks.*``, ``features.*``,
+``constraints.*``) and the simulator's ground truth (``truth.*``). Metrics are computed from the
+log alone (:meth:`Scenario.metrics`), so ``python app.py report DIR`` recomputes them from a
+recorded run; they use the ``truth.*`` columns, so a controller fooled by its model or its
+camera cannot pass. :meth:`Scenario.success_failures` checks the scenario's own criteria (the
+same numbers the tests assert).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import pinocchio as pin
 
 from .camera import points_in_camera
+from .config import ConfigError, RunConfig
+from .features import theta_u
 from .loop import ClosedLoop
-
-
-class Scenario:
-    """Balance only: stand in half-sitting (a push, if configured, is applied by the loop)."""
-
-    # Success criteria of standing (issue: CoM > 2 cm inside the support polygon, slip < 5 mm).
-    min_support_margin_m = 0.02
-    max_foot_slip_m = 0.005
-
-    def __init__(self, loop: ClosedLoop):
-        self.loop = loop
-
-    def before_tick(self) -> None:
-        """Scripted events at the loop's current sim time (none for standing)."""
-
-    def after_tick(self) -> None:
-        """Record per-tick metrics after the loop stepped."""
-
-    def metrics(self) -> dict:
-        return {"tasks": {}, "constraints": {}}
-
-    def success_failures(self, summary: dict) -> list[str]:
-        failures = []
-        if summary["fell"]:
-            failures.append(f"fell: {summary['fall_reason']}")
-        if summary["qp_failures"]:
-            failures.append(f"{summary['qp_failures']} QP failures")
-        if not self.loop.cfg.push.enabled:
-            margin = summary["min_support_margin_m"]
-            if margin is None or margin < self.min_support_margin_m:
-                failures.append(f"CoM support margin {margin} m < {self.min_support_margin_m} m")
-            if summary["max_foot_slip_m"] > self.max_foot_slip_m:
-                failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {self.max_foot_slip_m} m")
-        return failures
+from .plots import plot_balance, plot_image_error, plot_pose_error
 
 
 def time_to_converge(t: np.ndarray, err: np.ndarray, t_move: float, t_end: float,
@@ -68,44 +42,104 @@ def time_to_converge(t: np.ndarray, err: np.ndarray, t_move: float, t_end: float
     return None
 
 
-class GazeScenario(Scenario):
-    """IBVS gaze on the scripted target (Fig. 2 style). Metrics use the TRUE image error (the
-    target's projection in the true camera pose), not the controller's estimate."""
+def convergence_times(t: np.ndarray, err: np.ndarray, moves: list[float], threshold: float) -> list:
+    """time_to_converge after each move that happened before the end of the log."""
+    moves = [m for m in moves if m <= t[-1]]
+    ends = moves[1:] + [t[-1] + 1e-9]
+    return [time_to_converge(t, err, m, e, threshold) for m, e in zip(moves, ends)]
+
+
+def outside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
+    """How far [px] each pixel lies outside the image (0 inside; NaN stays NaN)."""
+    u, v = uv[..., 0], uv[..., 1]
+    return np.maximum.reduce([np.zeros_like(u), -u, u - width, -v, v - height])
+
+
+def inside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Signed distance [px] to the nearest image border, positive inside."""
+    u, v = uv[..., 0], uv[..., 1]
+    return np.minimum.reduce([u, width - u, v, height - v])
+
+
+class Scenario:
+    """Balance only: stand in half-sitting (a push, if configured, is applied by the loop)."""
+
+    # Success criteria of standing (CoM > 2 cm inside the support polygon, slip < 5 mm).
+    min_support_margin_m = 0.02
+    max_foot_slip_m = 0.005
 
     def __init__(self, loop: ClosedLoop):
-        super().__init__(loop)
-        self.t: list[float] = []
-        self.error_xy: list[tuple[float, float]] = []      # true, normalized
-        self.measured_xy: list[tuple[float, float]] = []   # the controller's estimate
+        self.loop = loop
 
-    def after_tick(self) -> None:
+    def row(self) -> dict:
+        """The scenario's log columns for the tick that just ran."""
+        return {}
+
+    @classmethod
+    def metrics(cls, log: dict, cfg: RunConfig) -> dict:
+        return {"tasks": {}, "constraints": {}}
+
+    def success_failures(self, summary: dict) -> list[str]:
+        failures = []
+        if summary["fell"]:
+            failures.append(f"fell: {summary['fall_reason']}")
+        if summary["qp_failures"]:
+            failures.append(f"{summary['qp_failures']} QP failures")
+        if not self.loop.cfg.push.enabled:
+            margin = summary["min_support_margin_m"]
+            if margin is None or margin < self.min_support_margin_m:
+                failures.append(f"CoM support margin {margin} m < {self.min_support_margin_m} m")
+            if summary["max_foot_slip_m"] > self.max_foot_slip_m:
+                failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {self.max_foot_slip_m} m")
+        return failures
+
+    @classmethod
+    def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
+        path = Path(out_dir) / "balance.png"
+        plot_balance(log, path, title=f"{cfg.scenario}: balance")
+        return [path]
+
+
+class GazeScenario(Scenario):
+    """IBVS gaze on the scripted target (Fig. 2 style)."""
+
+    max_time_to_converge_s = 3.0
+
+    def row(self) -> dict:
         loop = self.loop
         t = loop.t - loop.dt  # the tick that just ran
-        if loop.target_hidden(t):
-            e = (np.nan, np.nan)
-        else:
+        e_true = np.full(2, np.nan)
+        if not loop.target_hidden(t):
             P = loop.true_target_in_camera()
-            e = tuple(P[:2] / P[2] - loop.gaze.desired_xy) if P[2] > 0 else (np.nan, np.nan)
-        self.t.append(t)
-        self.error_xy.append(e)
-        self.measured_xy.append(tuple(loop.gaze.error()))
+            if P[2] > 0:
+                e_true = P[:2] / P[2] - loop.gaze.desired_xy
+        f = loop.gaze.feature
+        u, v = loop.camera.normalized_to_pixel(f.x, f.y)
+        return {
+            "truth.gaze.error": e_true,
+            "tasks.gaze.error": loop.gaze.error(),
+            "tasks.gaze.weight": loop.gaze.weight * loop.gaze.fade,
+            "features.target.px": np.array([u, v], dtype=float),
+            "features.target.visible": bool(f.visible),
+        }
 
-    def metrics(self) -> dict:
-        loop = self.loop
-        t = np.asarray(self.t)
-        err = np.max(np.abs(np.asarray(self.error_xy, dtype=float).reshape(-1, 2)), axis=1)
-        thr = loop.cfg.gaze.converged_below
-        moves = [m for m in loop.target_script.move_times() if m < loop.t]
-        ends = moves[1:] + [loop.t + 1e-9]
+    @classmethod
+    def metrics(cls, log: dict, cfg: RunConfig) -> dict:
+        t = log["t"]
+        err = np.max(np.abs(log["truth.gaze.error"]), axis=1)  # ‖e‖∞, NaN while hidden
+        moves = [m.t_s for m in cfg.target.moves]
+        last = t >= t[-1] - 2.0
+        frames = log["camera.frame"]
         return {
             "tasks": {
                 "gaze": {
-                    "final_error": float(err[-1]) if len(err) and np.isfinite(err[-1]) else None,
-                    "time_to_converge_s": [time_to_converge(t, err, m, e, thr) for m, e in zip(moves, ends)],
-                    "move_times_s": moves,
-                    "lost_frames": loop.perception.lost_frames["target"],
-                    "frames": loop.perception.frames,
-                    "use_Le_dot": loop.cfg.gaze.use_Le_dot,
+                    "final_error": float(err[-1]) if np.isfinite(err[-1]) else None,
+                    "time_to_converge_s": convergence_times(t, err, moves, cfg.gaze.converged_below),
+                    "move_times_s": [m for m in moves if m <= t[-1]],
+                    "error_range_last_2s": float(np.nanmax(err[last]) - np.nanmin(err[last])),
+                    "frames": int(frames.sum()),
+                    "lost_frames": int((frames & ~log["features.target.visible"]).sum()),
+                    "use_Le_dot": cfg.gaze.use_Le_dot,
                 }
             },
             "constraints": {},
@@ -114,154 +148,125 @@ class GazeScenario(Scenario):
     def success_failures(self, summary: dict) -> list[str]:
         failures = super().success_failures(summary)
         for i, tc in enumerate(summary["tasks"]["gaze"]["time_to_converge_s"]):
-            if tc is None or tc > 3.0:
-                failures.append(f"gaze move {i}: converged in {tc} s (> 3 s or never)")
+            if tc is None or tc > self.max_time_to_converge_s:
+                failures.append(f"gaze move {i}: converged in {tc} s (> {self.max_time_to_converge_s} s or never)")
         return failures
 
-
-def outside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(N,) how far [px] each pixel lies outside the image (0 inside; NaN stays NaN)."""
-    u, v = uv[..., 0], uv[..., 1]
-    return np.maximum.reduce([np.zeros_like(u), -u, u - width, -v, v - height])
-
-
-def inside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(N,) signed distance [px] to the nearest image border, positive inside."""
-    u, v = uv[..., 0], uv[..., 1]
-    return np.minimum.reduce([u, width - u, v, height - v])
+    @classmethod
+    def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
+        path = Path(out_dir) / "fig2_image_error.png"
+        plot_image_error(log, [m.t_s for m in cfg.target.moves], path,
+                         title=f"{cfg.scenario}: IBVS image error (paper Fig. 2)",
+                         threshold=cfg.gaze.converged_below)
+        return super().plots(log, cfg, out_dir) + [path]
 
 
 class VisibilityScenario(GazeScenario):
     """Gaze with the visibility inequalities (Sec. III): field of view of the tracked features,
-    occlusion by the wall. All metrics use the TRUE projection (simulator camera pose), so a
-    feature that left the image, or a wall point that entered it, counts even if the controller
-    did not see it; they are computed whether or not the constraints are enabled."""
+    occlusion by the wall. Measured on the TRUE projection, so a feature that left the image or
+    a wall point that entered it counts even if the controller did not see it; computed whether
+    or not the constraints are enabled (to compare on and off)."""
 
-    def __init__(self, loop: ClosedLoop):
-        super().__init__(loop)
-        self.fov_inside_px: list[np.ndarray] = []   # per tick: features' distance inside the image
-        self.wall_inside_px: list[np.ndarray] = []  # per tick: wall points' distance inside
-        self.active = {"fov": [], "occlusion": []}
-        self.slack = {"fov": [], "occlusion": []}
-        self.occluded: list[tuple[float, bool]] = []  # per camera frame: (t, target covered by the wall)
-        self._frames_seen = 0
-
-    def after_tick(self) -> None:
-        super().after_tick()
+    def row(self) -> dict:
+        row = super().row()
         loop = self.loop
         cam = loop.camera
         T = loop.true_camera_placement()
-        features = []
-        for name in loop.fov_features:
-            body = loop.sim.target if name == "target" else loop.landmark_body
-            features.append(T.actInv(loop.sim.body_position(body)))
-        if features:
-            self.fov_inside_px.append(inside_image_px(cam.project(np.array(features)), cam.width, cam.height))
+        bodies = [loop.sim.target if n == "target" else loop.landmark_body for n in loop.fov_features]
+        P = points_in_camera(T, [loop.sim.body_position(b) for b in bodies])
+        row["truth.fov.inside_px"] = inside_image_px(cam.project(P), cam.width, cam.height)
         if len(loop.wall_points_world):
-            P = points_in_camera(T, loop.wall_points_world)
-            uv = cam.project(P)  # NaN behind the camera: never "inside"
-            self.wall_inside_px.append(inside_image_px(uv, cam.width, cam.height))
+            uv = cam.project(points_in_camera(T, loop.wall_points_world))  # NaN behind the camera
+            row["truth.occlusion.inside_px"] = np.nan_to_num(inside_image_px(uv, cam.width, cam.height), nan=-1e9)
+            row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered(T))
         for name in ("fov", "occlusion"):
             c = getattr(loop, name)
-            if c is not None:
-                self.active[name].append(bool(c.active.any()))
-                slack = loop.slack(c)
-                self.slack[name].append(float(slack.max()) if slack.size else 0.0)
-        p = loop.perception
-        if p.frames != self._frames_seen and loop.wall_body is not None:
-            self._frames_seen = p.frames
-            self.occluded.append((loop.t - loop.dt, self._target_covered_by_wall(p.last_image, T)))
+            slack = loop.slack(c) if c is not None else np.zeros(0)
+            row[f"constraints.{name}.active"] = bool(c is not None and c.active.any())
+            row[f"constraints.{name}.max_slack"] = float(slack.max()) if slack.size else 0.0
+        return row
 
-    def _target_covered_by_wall(self, image, T_world_camera) -> bool:
-        """The rendered wall covers the target's true centre (segmentation of the frame)."""
-        P = T_world_camera.actInv(self.loop.sim.target_position())
+    def _target_covered(self, T_world_camera) -> bool:
+        """The rendered wall covers the target's true centre (segmentation of this frame)."""
+        loop = self.loop
+        P = T_world_camera.actInv(loop.sim.target_position())
         if P[2] <= 0:
             return False
-        u, v = self.loop.camera.project(P)
-        cam = self.loop.camera
-        if not (0 <= u < cam.width and 0 <= v < cam.height):
+        u, v = loop.camera.project(P)
+        if not (0 <= u < loop.camera.width and 0 <= v < loop.camera.height):
             return False
-        return int(image.segmentation[int(v), int(u)]) == self.loop.wall_body
+        return int(loop.perception.last_image.segmentation[int(v), int(u)]) == loop.wall_body
 
-    def metrics(self) -> dict:
-        out = super().metrics()
-        loop = self.loop
+    @classmethod
+    def metrics(cls, log: dict, cfg: RunConfig) -> dict:
+        out = super().metrics(log, cfg)
         gaze = out["tasks"]["gaze"]
-        t = np.asarray(self.t)
-        err = np.max(np.abs(np.asarray(self.error_xy, dtype=float).reshape(-1, 2)), axis=1)
-        last = t >= t[-1] - 2.0
-        gaze["error_range_last_2s"] = float(np.nanmax(err[last]) - np.nanmin(err[last])) if last.any() else None
         first = next((tc + m for tc, m in zip(gaze["time_to_converge_s"], gaze["move_times_s"]) if tc is not None), None)
         constraints = {}
-        if self.fov_inside_px:
-            inside = np.array(self.fov_inside_px)
-            constraints["fov"] = self._constraint_metrics("fov", np.nan_to_num(-inside, nan=0.0), inside)
-        if self.wall_inside_px:
-            inside = np.nan_to_num(np.array(self.wall_inside_px), nan=-np.inf)
-            c = self._constraint_metrics("occlusion", inside, -inside)
-            c["occluded_frames"] = sum(o for _, o in self.occluded)
+        if "truth.fov.inside_px" in log and log["truth.fov.inside_px"].size:
+            inside = log["truth.fov.inside_px"]
+            constraints["fov"] = cls._constraint_metrics(log, "fov", cfg.fov.enabled, -inside, inside)
+        if "truth.occlusion.inside_px" in log:
+            inside = log["truth.occlusion.inside_px"]
+            c = cls._constraint_metrics(log, "occlusion", cfg.occlusion.enabled, inside, -inside)
+            covered = log["truth.occlusion.target_covered"]
+            c["occluded_frames"] = int(covered.sum())
             c["occluded_frames_after_first_convergence"] = (
-                sum(o for t_o, o in self.occluded if t_o >= first) if first is not None else None
+                int(covered[log["t"] >= first].sum()) if first is not None else None
             )
             constraints["occlusion"] = c
         out["constraints"] = constraints
-        out["final_joint_angles_rad"] = dict(zip(loop.robot.joint_names, map(float, loop.last_state.q[7:])))
         return out
 
-    def _constraint_metrics(self, name: str, violation_px: np.ndarray, margin_px: np.ndarray) -> dict:
+    @staticmethod
+    def _constraint_metrics(log: dict, name: str, enabled: bool, violation_px, margin_px) -> dict:
         return {
-            "enabled": getattr(self.loop, name) is not None,
+            "enabled": enabled,
             "max_violation_px": float(max(0.0, np.max(violation_px))),
             "min_margin_px": float(np.min(margin_px)),
-            "active_fraction": float(np.mean(self.active[name])) if self.active[name] else 0.0,
-            "max_slack": float(max(self.slack[name], default=0.0)),
+            "active_fraction": float(np.mean(log[f"constraints.{name}.active"])),
+            "max_slack": float(np.max(log[f"constraints.{name}.max_slack"])),
         }
 
 
 class HandScenario(Scenario):
-    """PBVS of the hand to goal frames moved over time (Fig. 4 style). Metrics use the TRUE hand
-    pose (simulator) against the goal, so a controller fooled by its model cannot pass."""
+    """PBVS of the hand to goal frames moved over time (Fig. 4 style); the true hand pose
+    (simulator) against the goal is what is measured."""
 
     max_time_to_converge_s = 5.0
 
-    def __init__(self, loop: ClosedLoop):
-        super().__init__(loop)
-        self.t: list[float] = []
-        self.position_error_m: list[float] = []
-        self.rotation_error_rad: list[float] = []
-        self.measured_error: list[np.ndarray] = []
-
-    def after_tick(self) -> None:
+    def row(self) -> dict:
         loop = self.loop
-        t = loop.t - loop.dt
-        T_d_p = loop.hand_goal(t).actInv(loop.true_hand_placement())
-        self.t.append(t)
-        self.position_error_m.append(float(np.linalg.norm(T_d_p.translation)))
-        self.rotation_error_rad.append(float(np.linalg.norm(pin.log3(T_d_p.rotation))))
-        self.measured_error.append(loop.hand.error())
+        T_d_p = loop.hand_goal(loop.t - loop.dt).actInv(loop.true_hand_placement())
+        return {
+            "truth.hand.error": np.concatenate([T_d_p.translation, theta_u(T_d_p.rotation)]),
+            "tasks.hand.error": loop.hand.error(),
+            "tasks.hand.weight": loop.hand.weight * loop.hand.fade,
+            "features.hand_marker.visible": bool(loop.hand.visible),
+        }
 
-    def metrics(self) -> dict:
-        loop, h = self.loop, self.loop.cfg.hand
-        t = np.asarray(self.t)
-        pos, rot = np.asarray(self.position_error_m), np.asarray(self.rotation_error_rad)
-        # One normalized error: < 1 exactly when both thresholds hold.
-        both = np.maximum(pos / h.converged_below_m, rot / h.converged_below_rad)
-        moves = [g.t_s for g in h.goals if g.t_s < loop.t]
-        ends = moves[1:] + [loop.t + 1e-9]
-        perception = loop.perception
+    @classmethod
+    def metrics(cls, log: dict, cfg: RunConfig) -> dict:
+        h = cfg.hand
+        t = log["t"]
+        e = log["truth.hand.error"]
+        pos, rot = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
+        both = np.maximum(pos / h.converged_below_m, rot / h.converged_below_rad)  # < 1: converged
+        goals = [g.t_s for g in h.goals]
+        frames = log["camera.frame"] if "camera.frame" in log else np.zeros(len(t), bool)
         return {
             "tasks": {
                 "hand": {
-                    "final_error": {"position_m": pos[-1], "rotation_rad": rot[-1]} if len(t) else None,
-                    "time_to_converge_s": [time_to_converge(t, both, m, e, 1.0) for m, e in zip(moves, ends)],
-                    "goal_times_s": moves,
-                    "lost_frames": perception.marker_lost_frames if perception else 0,
+                    "final_error": {"position_m": float(pos[-1]), "rotation_rad": float(rot[-1])},
+                    "time_to_converge_s": convergence_times(t, both, goals, 1.0),
+                    "goal_times_s": [g for g in goals if g <= t[-1]],
+                    "lost_frames": int((frames & ~log["features.hand_marker.visible"]).sum()),
                     "pose_source": h.pose_source,
                     "hand_pose_from": {
                         "vision": "marker dots detected in the camera image, cv2.solvePnP",
                         "model": "forward kinematics of the controller's (possibly wrong) model: open loop",
                     }[h.pose_source],
-                    "model_error_rad": loop.cfg.model_error.offset_rad if loop.cfg.model_error.enabled else 0.0,
+                    "model_error_rad": cfg.model_error.offset_rad if cfg.model_error.enabled else 0.0,
                 }
             },
             "constraints": {},
@@ -274,6 +279,13 @@ class HandScenario(Scenario):
                 failures.append(f"hand goal {i}: converged in {tc} s (> {self.max_time_to_converge_s} s or never)")
         return failures
 
+    @classmethod
+    def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
+        path = Path(out_dir) / "fig4_pose_error.png"
+        plot_pose_error(log, [g.t_s for g in cfg.hand.goals], path,
+                        title=f"{cfg.scenario}: PBVS pose error (paper Fig. 4)")
+        return super().plots(log, cfg, out_dir) + [path]
+
 
 SCENARIOS: dict[str, type[Scenario]] = {
     "stand": Scenario,
@@ -285,5 +297,11 @@ SCENARIOS: dict[str, type[Scenario]] = {
 }
 
 
+def scenario_class(cfg: RunConfig) -> type[Scenario]:
+    if cfg.scenario not in SCENARIOS:
+        raise ConfigError(f"scenario: unknown scenario {cfg.scenario!r}; choose one of: {', '.join(SCENARIOS)}")
+    return SCENARIOS[cfg.scenario]
+
+
 def make_scenario(loop: ClosedLoop) -> Scenario:
-    return SCENARIOS[loop.cfg.scenario](loop)
+    return scenario_class(loop.cfg)(loop)

@@ -66,8 +66,8 @@ PUSH_MAX_N = 300.0
 PUSH_DURATION_S = 0.2
 FORCE_ARROW_M_PER_N = 0.002
 NOT_CONVERGING_AFTER_S = 1.5
-INITIAL_CAMERA_POSITION = (2.3, -1.9, 1.55)   # the browser's initial view (tests project with it)
-INITIAL_CAMERA_LOOK_AT = (0.5, -0.05, 0.8)
+INITIAL_CAMERA_POSITION = (3.0, -2.2, 1.65)   # the browser's initial view (tests project with it)
+INITIAL_CAMERA_LOOK_AT = (0.55, 0.0, 0.75)
 INITIAL_CAMERA_FOV_RAD = math.radians(50.0)  # after a target move, an error that stopped shrinking for this long
 
 # Gains the UI may set: (k range, damping ratio range, weight range).
@@ -645,12 +645,16 @@ def _child_main(cfg: RunConfig, queue, conn, stop) -> None:
                     done.set()
 
     def send() -> None:
-        count = 0
+        count, sent = 0, None
         while not done.is_set():
             item, new_count = slot.wait_new(count, timeout=0.2)
             if new_count == count or item is None:
                 continue
             count = new_count
+            if item.image is not None and (item.build, item.frame) == sent:
+                item = dataclasses.replace(item, image=None)  # the UI has this frame already
+            elif item.image is not None:
+                sent = (item.build, item.frame)
             try:
                 conn.send(item)
             except (BrokenPipeError, EOFError, OSError):
@@ -694,12 +698,19 @@ class ProcessBackend:
         self._thread.start()
 
     def _receive(self) -> None:
+        image, frame, build = None, None, None
         while not self._done.is_set():
             try:
-                if self._recv.poll(0.2):
-                    self.slot.put(self._recv.recv())
+                if not self._recv.poll(0.2):
+                    continue
+                s = self._recv.recv()
             except (EOFError, OSError):
                 return
+            if s.image is not None:
+                image, frame, build = s.image, s.frame, s.build
+            elif s.has_camera and s.frame == frame and s.build == build:
+                s.image = image  # the child sends each camera frame once
+            self.slot.put(s)
 
     def latest(self) -> Snapshot | None:
         return self.slot.get()
@@ -798,33 +809,54 @@ def _rot_to_wxyz(R: np.ndarray) -> np.ndarray:
 
 
 class _FastViserUrdf:
-    """ViserUrdf, but update_cfg only touches the frames of movable joints (JVRC-1: 34 of 63).
+    """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 44 of 63),
+    quaternions computed for all of them at once, and a frame is sent only when it moved.
 
-    The fixed joints' frames never move, so setting them again every frame only costs time
-    (viser's setters and yourdfpy's transform lookups are the whole ~13 ms of ViserUrdf.update_cfg).
+    ViserUrdf.update_cfg sets every frame (fixed joints included) one by one: ~11 ms per call
+    for JVRC-1, of which ~7 ms are viser's setters and ~4 ms per-frame rotation conversions.
     """
+
+    POSITION_TOL_M = 1e-5
+    ANGLE_TOL_RAD = 1e-4
 
     def __init__(self, server, urdf, root_node_name: str):
         from viser.extras import ViserUrdf
 
         self.viser_urdf = ViserUrdf(server, urdf, root_node_name=root_node_name)
         self.urdf = urdf
-        import viser.transforms as vtf
-
-        self._tf = vtf
         self._moving = [
             (joint, frame)
             for joint, frame in zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
             if joint.type != "fixed"
         ]
+        self._pos = None
+        self._quat = None
 
-    def update_cfg(self, cfg: np.ndarray) -> None:
+    def update_cfg(self, cfg: np.ndarray) -> int:
+        """Set the joint angles (yourdfpy's actuated order); returns how many frames were sent."""
+        from scipy.spatial.transform import Rotation
+
         urdf = self.urdf
         urdf.update_cfg(cfg)
-        for joint, frame in self._moving:
-            T = urdf.get_transform(joint.child, joint.parent)
-            frame.wxyz = self._tf.SO3.from_matrix(T[:3, :3]).wxyz
-            frame.position = T[:3, 3]
+        T = np.stack([urdf.get_transform(joint.child, joint.parent) for joint, _ in self._moving])
+        pos = T[:, :3, 3]
+        xyzw = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+        wxyz = np.c_[xyzw[:, 3], xyzw[:, :3]]
+        if self._pos is None:
+            changed = np.ones(len(pos), dtype=bool)
+        else:
+            dot = np.abs(np.einsum("ij,ij->i", wxyz, self._quat))
+            changed = (np.abs(pos - self._pos).max(axis=1) > self.POSITION_TOL_M) | (
+                dot < math.cos(self.ANGLE_TOL_RAD / 2))
+        for i in np.flatnonzero(changed):
+            frame = self._moving[i][1]
+            frame.wxyz = wxyz[i]
+            frame.position = pos[i]
+        if self._pos is None:
+            self._pos, self._quat = pos, wxyz
+        else:
+            self._pos[changed], self._quat[changed] = pos[changed], wxyz[changed]
+        return int(changed.sum())
 
 
 class App:
@@ -917,7 +949,9 @@ class App:
                 aspect=2.2,
             )
         panel.dock_left()
-        panel.set_width(420)
+        panel.set_width(400)
+        gui.main_panel.dock_right()  # the 3D view gets the space between the two panels
+        gui.main_panel.set_width(380)
 
         # ---------------------------------------------------------------- right panel: controls
         gui.add_markdown("### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "

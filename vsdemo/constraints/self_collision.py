@@ -54,8 +54,6 @@ Upper bounds are +INF.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
 from scipy.spatial import ConvexHull
@@ -63,7 +61,7 @@ from scipy.spatial import ConvexHull
 from ..config import ConfigError
 from ..qp import INF, Constraint
 from ..robot import Robot
-from ..state import WORLD_ALIGNED, RobotState
+from ..state import RobotState
 
 # JVRC-1 bodies (link names of the URDF; each stands for its rigid body of the reduced model).
 # Forearm: *_ELBOW_P_S (elbow to forearm roll); hand: *_WRIST_Y_S (with the locked fingers);
@@ -86,7 +84,9 @@ JVRC1_DEFAULT_PAIRS: list[tuple[str, str]] = [
     ("R_WRIST_Y_S", "L_WRIST_Y_S"),
 ]
 
-GJK_TOLERANCE = 1e-10  # coal's default 1e-6 stops GJK early enough to spoil the distance's gradient
+# coal's default 1e-6 stops GJK early: the distance is then off by up to ~1e-6 m, and its finite
+# differences (h = 1e-6) by up to 0.65 against nᵀ(J_b − J_a); with 1e-10 they agree to 1e-8.
+GJK_TOLERANCE = 1e-10
 EPA_TOLERANCE = 1e-10
 
 
@@ -227,22 +227,20 @@ class SelfCollision:
         self.drift = np.zeros(n)
         self._lo = np.full(n, -INF)
         self._hi = np.full(n, INF)
-        # Stacked per-body terms (one 6-row block per body of a pair) so that all rows come out of
-        # one product: jacobian = C @ J_stack, drift = C @ a_stack + quadratic, with C the
-        # (pairs, 6 bodies) weights [−n, −(r_a × n)] on body a's block and [n, r_b × n] on b's.
+        # Bodies of the pairs and their support masks: in pinocchio's WORLD frame, data.J holds every
+        # joint's motion axis (one column per dof), so body j's Jacobian is data.J on the columns of
+        # its support (root to j) and the point Jacobians of all pairs come out of one product.
         self._bodies = sorted({j for pair in self._joints for j in pair})
-        self._block = {j: 6 * i for i, j in enumerate(self._bodies)}
-        width = 6 * len(self._bodies)
-        self._J_stack = np.zeros((width, nv))
-        self._a_stack = np.zeros(width)
-        self._C = np.zeros((n, width))
-        self._C_flat = self._C.reshape(-1)
-        self._C_index = np.array([
-            k * width + c
-            for k, (ja, jb) in enumerate(self._joints)
-            for c in [*range(self._block[ja], self._block[ja] + 6), *range(self._block[jb], self._block[jb] + 6)]
-        ])
-        self._body_cache: dict[int, tuple] = {}
+        index = {j: i for i, j in enumerate(self._bodies)}
+        self._mask = np.zeros((len(self._bodies), nv))
+        for i, j in enumerate(self._bodies):
+            for s in self.model.supports[j]:
+                if s > 0:
+                    joint = self.model.joints[s]
+                    self._mask[i, joint.idx_v:joint.idx_v + joint.nv] = 1.0
+        self._mask_T = self._mask.T.copy()
+        self._body_index = [(index[ja], index[jb]) for ja, jb in self._joints]
+        self._data = self.model.createData()  # own data: state.data stays read-only
         self._witness: list[tuple | None] = [None] * n  # (p_a, p_b, n) as read from coal
         self._all = list(range(n))
         self._rows_set = False
@@ -266,8 +264,11 @@ class SelfCollision:
 
     # ------------------------------------------------------------------ per tick
     #
-    # Small-vector numpy calls cost ~0.5-1 µs each (np.cross ~20 µs) on this machine, so the
-    # per-pair work is plain Python arithmetic and all rows come out of one matrix product.
+    # Small-vector numpy calls cost ~0.5-1 µs each here (np.cross ~20 µs), so the per-pair work is
+    # plain Python arithmetic on lists and the rows of all pairs come out of two matrix products.
+    # Everything is in pinocchio's WORLD frame: a body's spatial velocity (v₀, ω) is that of its
+    # point at the world origin, so a point p of it moves at v₀ + ω × p and the weights of a point
+    # Jacobian along n are [n; p × n] (nᵀ(v₀ + ω × p) = nᵀv₀ + (p × n)ᵀω).
 
     def _distances(self, state: RobotState) -> list[float]:
         """Signed distances of all pairs at ``state`` (one C++ batch over the pairs)."""
@@ -275,29 +276,24 @@ class SelfCollision:
         pin.computeDistances(self.geom_model, self.geom_data)
         d = [res.min_distance for res in self._results]
         self.distances_m[:] = d
-        self._body_cache.clear()
         self._witness = [None] * self.rows
+        if not all(x == x for x in d):  # a NaN distance: that pair is treated as invalid (row free)
+            d = [x if x == x else np.inf for x in d]
+            self.valid[:] = [x == x for x in self.distances_m.tolist()]
         return d
 
-    def _body(self, state: RobotState, jid: int) -> tuple:
-        """(origin, ω) of body jid as lists; its world-aligned Jacobian and classical acceleration
-        [a_o; α] (at q̈ = 0) written into the stacks. Once per body and tick."""
-        terms = self._body_cache.get(jid)
-        if terms is None:
-            model, data = self.model, state.data
-            b = self._block[jid]
-            self._J_stack[b:b + 6] = pin.getJointJacobian(model, data, jid, WORLD_ALIGNED)
-            self._a_stack[b:b + 6] = pin.getClassicalAcceleration(model, data, jid, WORLD_ALIGNED).vector
-            w = pin.getVelocity(model, data, jid, WORLD_ALIGNED).angular.tolist()
-            terms = (data.oMi[jid].translation.tolist(), w)
-            self._body_cache[jid] = terms
-        return terms
-
-    def _evaluate(self, state: RobotState, indices: list[int]) -> None:
+    def _evaluate(self, state: RobotState, indices: list[int]) -> tuple[list[int], list[float], list[float]]:
         """Rows, drifts and rates of the pairs ``indices`` (the others get zeros); ``valid``
-        False for a pair coal answered with a non-finite or non-unit result."""
-        coefficients = [0.0] * (12 * self.rows)
-        quadratic = [0.0] * self.rows
+        False for a pair coal answered with a non-finite or non-unit result. Returns the pairs
+        evaluated and their drifts and rates (lists)."""
+        data, v = self._data, state.v
+        # world-frame J, J̇ (q̈ = 0) of every joint: one C++ pass (~3 µs), on the controller's own data
+        pin.computeJointJacobiansTimeVariation(self.model, data, state.q, v)
+        J = data.J
+        vm = v[:, None] * self._mask_T
+        twists = (J @ vm).T.tolist()          # per body: spatial velocity (v₀, ω), world frame
+        accels = (data.dJ @ vm).T.tolist()    # per body: spatial acceleration at q̈ = 0 (a₀, α)
+        good, weights_a, weights_b, drifts, rates = [], [], [], [], []
         for k in indices:
             res = self._results[k]
             pa, pb, n = res.getNearestPoint1().tolist(), res.getNearestPoint2().tolist(), res.normal.tolist()
@@ -308,25 +304,34 @@ class SelfCollision:
                 continue
             self.valid[k] = True
             self._witness[k] = (pa, pb, n)
-            weights = []
-            quad = 0.0
-            for sign, jid, p in ((-1.0, self._joints[k][0], pa), (1.0, self._joints[k][1], pb)):
-                (o0, o1, o2), (w0, w1, w2) = self._body(state, jid)
-                r0, r1, r2 = p[0] - o0, p[1] - o1, p[2] - o2
-                c0, c1, c2 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0  # r × n
-                # nᵀ v_p = nᵀ(v_o + ω × r) = nᵀ v_o + (r × n)ᵀ ω; the same weights on [a_o; α]
-                weights += [sign * n0, sign * n1, sign * n2, sign * c0, sign * c1, sign * c2]
-                # ... plus nᵀ(ω × (ω × r)) of the classical acceleration a_o + α × r + ω × (ω × r)
-                quad += sign * ((n0 * w0 + n1 * w1 + n2 * w2) * (w0 * r0 + w1 * r1 + w2 * r2)
-                                - (w0 * w0 + w1 * w1 + w2 * w2) * (n0 * r0 + n1 * r1 + n2 * r2))
-            coefficients[12 * k:12 * k + 12] = weights
-            quadratic[k] = quad
-        self._C_flat[self._C_index] = coefficients
-        np.matmul(self._C, self._J_stack, out=self.jacobian)
-        np.matmul(self._C, self._a_stack, out=self.drift)
-        self.drift += quadratic
-        np.matmul(self.jacobian, state.v, out=self.distance_rates_m_s)
-        self._rows_set = True
+            drift = rate = 0.0
+            for sign, i, (p0, p1, p2), out in ((-1.0, self._body_index[k][0], pa, weights_a),
+                                               (1.0, self._body_index[k][1], pb, weights_b)):
+                x0, x1, x2, w0, w1, w2 = twists[i]
+                a0, a1, a2, al0, al1, al2 = accels[i]
+                c0, c1, c2 = p1 * n2 - p2 * n1, p2 * n0 - p0 * n2, p0 * n1 - p1 * n0      # p × n
+                out.append([n0, n1, n2, c0, c1, c2])
+                u0, u1, u2 = x0 + w1 * p2 - w2 * p1, x1 + w2 * p0 - w0 * p2, x2 + w0 * p1 - w1 * p0  # v_p
+                rate += sign * (n0 * u0 + n1 * u1 + n2 * u2)
+                # nᵀ of the point's classical acceleration a₀ + α × p + ω × v_p
+                drift += sign * (n0 * a0 + n1 * a1 + n2 * a2 + c0 * al0 + c1 * al1 + c2 * al2
+                                 + n0 * (w1 * u2 - w2 * u1) + n1 * (w2 * u0 - w0 * u2) + n2 * (w0 * u1 - w1 * u0))
+            drifts.append(drift)
+            rates.append(rate)
+            good.append(k)
+        if self._rows_set:
+            self.jacobian.fill(0.0)
+            self.drift.fill(0.0)
+            self.distance_rates_m_s.fill(0.0)
+        if good:
+            m = len(good)
+            bodies = [self._body_index[k][1] for k in good] + [self._body_index[k][0] for k in good]
+            weighted = (np.array(weights_b + weights_a) @ J) * self._mask[bodies]
+            self.jacobian[good] = weighted[:m] - weighted[m:]
+            self.drift[good] = drifts
+            self.distance_rates_m_s[good] = rates
+        self._rows_set = bool(good)
+        return good, drifts, rates
 
     def compute_distances(self, state: RobotState) -> np.ndarray:
         """Signed distances of all pairs only (no rows). Array owned by this object."""
@@ -343,21 +348,20 @@ class SelfCollision:
     def constraint(self, state: RobotState) -> Constraint:
         d = self._distances(state)
         near = [k for k in self._all if d[k] < self.d_i]
-        if near:
-            self._evaluate(state, near)
-            active = self.active
-            active[:] = False
-            active[near] = True
-            active &= self.valid
-            ratio = np.maximum((self.distances_m - self.d_s) / (self.d_i - self.d_s), -1.0)
-            lower = (-self.xi * ratio - self.distance_rates_m_s) / self.dt - self.drift
-            self._lo[:] = np.where(active, lower, -INF)
-        else:
-            self.active[:] = False
-            self._lo[:] = -INF
-            if self._rows_set:
-                self.jacobian[:] = 0.0
-                self.drift[:] = 0.0
-                self.distance_rates_m_s[:] = 0.0
+        lo, active = self._lo, self.active
+        lo.fill(-INF)
+        active.fill(False)
+        if not near:
+            if self._rows_set:  # last tick had rows: clear them (no C++ pass needed)
+                self.jacobian.fill(0.0)
+                self.drift.fill(0.0)
+                self.distance_rates_m_s.fill(0.0)
                 self._rows_set = False
-        return Constraint(self.name, self.jacobian, self._lo, self._hi, self.cols)
+        else:
+            good, drifts, rates = self._evaluate(state, near)
+            d_s, span, xi, dt = self.d_s, self.d_i - self.d_s, self.xi, self.dt
+            for k, drift, rate in zip(good, drifts, rates):
+                ratio = max((d[k] - d_s) / span, -1.0)
+                lo[k] = (-xi * ratio - rate) / dt - drift
+                active[k] = True
+        return Constraint(self.name, self.jacobian, lo, self._hi, self.cols)

@@ -1,0 +1,335 @@
+"""The web UI (vsdemo/ui.py) in a real browser: Debian's headless Chromium (software WebGL),
+driven by Python Playwright with executable_path=/usr/bin/chromium (no browser download).
+
+One UI runs for the whole browser test (its loop in a child process, as in ``python app.py``),
+the page connects, and then, with checks by pixels and by the simulator's ground truth:
+the 3D view shows the robot (orange pixels where the robot projects, none when it is hidden);
+"Pause" stops sim time and "Resume" restarts it; a mouse drag on the target gizmo's z arrow
+moves the target in PyBullet, the gaze error jumps and then converges; the camera panel
+image changes as the robot moves its head; a second tab closing and a client sending
+garbage change nothing for the first tab. The command line part (a port in use: one line,
+exit 2; Ctrl-C: exit 0) needs no browser.
+
+Timing: everything polls with generous deadlines (a loaded 2-core machine renders WebGL in
+software and may run the loop below real time); typically ~40 s in all.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--enable-unsafe-swiftshader",
+]
+needs_chromium = pytest.mark.skipif(
+    not os.path.exists(CHROMIUM),
+    reason=f"{CHROMIUM} is missing (scripts/test.sh installs it: apt-get install chromium chromium-driver)",
+)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def poll(predicate, timeout_s: float, what: str, interval_s: float = 0.2):
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(interval_s)
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def start_ui_process(port: int) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vsdemo.ui", "--scenario", "gaze", "--port", str(port)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("vsdemo UI: http://"):
+            return proc
+        if not line and proc.poll() is not None:
+            raise AssertionError(f"the UI exited early ({proc.returncode}): {proc.stderr.read()}")
+    proc.kill()
+    raise AssertionError("the UI printed no URL within 90 s")
+
+
+def test_port_in_use_is_one_line_exit_2_and_ctrl_c_exits_0():
+    port = free_port()
+    proc = start_ui_process(port)
+    try:
+        r = subprocess.run([sys.executable, "-m", "vsdemo.ui", "--port", str(port)], cwd=ROOT,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and str(port) in lines[0], r.stderr
+        assert "in use" in lines[0] and "Traceback" not in r.stderr
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            rc = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
+    assert rc == 0, proc.stderr.read()
+
+
+# ----------------------------------------------------------------------------- the browser test
+
+
+class RunningUI:
+    """The UI served from a thread of this process (its loop in a child process, as in the app),
+    so the test can read the simulator's ground truth and the browser's camera."""
+
+    def __init__(self, scenario: str = "gaze"):
+        from vsdemo import ui
+        from vsdemo.config import load_run_config
+
+        self.port = free_port()
+        self.stop = threading.Event()
+        self._ready = threading.Event()
+        self.rc = None
+        cfg = load_run_config(scenario)
+
+        def serve():
+            self.rc = ui.run_ui(cfg, "127.0.0.1", self.port, ready=self._on_ready, stop=self.stop)
+            self._ready.set()
+
+        self.thread = threading.Thread(target=serve, daemon=True)
+        self.thread.start()
+        assert self._ready.wait(90), "the UI did not start within 90 s"
+        assert self.rc is None, f"run_ui returned {self.rc}"
+
+    def _on_ready(self, app):
+        self.app = app
+        self._ready.set()
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/"
+
+    def snapshot(self):
+        return self.app.backend.latest()
+
+    def close(self) -> int:
+        self.stop.set()
+        self.thread.join(timeout=30)
+        return self.rc
+
+
+def page_text(page) -> str:
+    return page.evaluate("() => document.body.innerText")
+
+
+def status_value(page, label: str, pattern: str = r"(-?[\d.]+)"):
+    m = re.search(re.escape(label) + r"\s+" + pattern, page_text(page))
+    return float(m.group(1)) if m else None
+
+
+def sim_time(page) -> float:
+    return poll(lambda: status_value(page, "sim time"), 60, "sim time on the page")
+
+
+def click_button(page, text: str) -> None:
+    page.get_by_role("button", name=re.compile(rf"^{re.escape(text)}$")).click()
+
+
+def canvas_box(page) -> dict:
+    """The 3D view's canvas (the largest one; uPlot draws on a small one)."""
+    boxes = [b for b in (c.bounding_box() for c in page.locator("canvas").all()) if b]
+    return max(boxes, key=lambda b: b["width"] * b["height"])
+
+
+def screenshot_array(page, clip: dict) -> np.ndarray:
+    import cv2
+
+    png = page.screenshot(clip=clip)
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def project(camera, box: dict, points_world) -> np.ndarray:
+    """Page pixels (x, y) of world points seen by a viser client camera (OpenCV convention)."""
+    import viser.transforms as vtf
+
+    R = vtf.SO3(np.asarray(camera.wxyz)).as_matrix()
+    p = (np.asarray(points_world, float) - np.asarray(camera.position)) @ R  # R^T (P - t), row-wise
+    W, H = camera.image_width, camera.image_height
+    f = (H / 2) / math.tan(camera.fov / 2)
+    u = W / 2 + f * p[:, 0] / p[:, 2]
+    v = H / 2 + f * p[:, 1] / p[:, 2]
+    return np.c_[box["x"] + u * box["width"] / W, box["y"] + v * box["height"] / H]
+
+
+def orange_pixels(rgb: np.ndarray) -> int:
+    """JVRC-1's orange shell (the floor, target, gizmo and panels have none of it)."""
+    r, g, b = (rgb[..., i].astype(int) for i in range(3))
+    return int(np.count_nonzero((r > 150) & (r - g > 50) & (g - b > 30) & (g > 60)))
+
+
+def camera_panel_image(page) -> np.ndarray:
+    """The robot camera panel: the largest <img> (viser sends it as a blob)."""
+    imgs = [i for i in page.locator("img").all() if (i.get_attribute("src") or "").startswith("blob:")]
+    box = max((i.bounding_box() for i in imgs), key=lambda b: b["width"] * b["height"])
+    return screenshot_array(page, box).astype(float)
+
+
+@pytest.fixture(scope="module")
+def browser_ui():
+    from playwright.sync_api import sync_playwright
+
+    ui = RunningUI("gaze")
+    profile = tempfile.TemporaryDirectory()
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            context = browser.new_context(viewport={"width": 1400, "height": 860})
+            page = context.new_page()
+            page.set_default_timeout(30_000)
+            page.goto(ui.url)
+            yield ui, context, page
+            browser.close()
+    finally:
+        rc = ui.close()
+        profile.cleanup()
+    assert rc == 0
+
+
+@needs_chromium
+def test_ui_in_a_real_browser(browser_ui):
+    ui, context, page = browser_ui
+    app = ui.app
+    poll(lambda: app.server.get_clients(), 30, "the page to connect")
+    poll(lambda: (ui.snapshot() is not None and ui.snapshot().status == "running"), 60, "the loop to run")
+    sim_time(page)
+    close = page.get_by_role("button", name="Close")  # viser's "software WebGL" notice
+    if close.count():
+        close.first.click()
+    client = next(iter(app.server.get_clients().values()))
+    cam = client.camera
+    poll(lambda: cam.image_width > 0, 30, "the browser's camera state")
+
+    # --- the 3D view shows the robot: orange pixels where the robot projects, none without it.
+    box = canvas_box(page)
+    q = ui.snapshot().q
+    corners = [q[:3] + np.array([dx, dy, z]) for dx in (-0.25, 0.25) for dy in (-0.3, 0.3) for z in (-0.85, 0.8)]
+    px = project(cam, box, corners)
+    clip = {"x": max(px[:, 0].min(), box["x"]), "y": max(px[:, 1].min(), box["y"])}
+    clip["width"] = min(px[:, 0].max(), box["x"] + box["width"]) - clip["x"]
+    clip["height"] = min(px[:, 1].max(), box["y"] + box["height"]) - clip["y"]
+    seen = poll(lambda: orange_pixels(screenshot_array(page, clip)) > 500 and orange_pixels(screenshot_array(page, clip)),
+                60, "the robot's meshes in the 3D view")
+    app.robot_root.visible = False
+    try:
+        hidden = poll(lambda: (n := orange_pixels(screenshot_array(page, clip))) < 50 and n + 1, 30,
+                      "the view without the robot") - 1
+    finally:
+        app.robot_root.visible = True
+    assert seen > 10 * max(hidden, 1), (seen, hidden)
+
+    # --- Pause stops sim time, Resume restarts it.
+    click_button(page, "Pause")
+    poll(lambda: re.search(r"state\s+paused", page_text(page)), 30, "'paused' on the page")
+    t_paused = sim_time(page)
+    time.sleep(1.5)
+    assert sim_time(page) == t_paused
+    assert ui.snapshot().t == pytest.approx(t_paused, abs=0.006)
+    click_button(page, "Resume")
+    poll(lambda: sim_time(page) > t_paused + 0.3, 30, "sim time to run again after Resume")
+
+    # Settle: the gaze is converged before the drag.
+    poll(lambda: ui.snapshot().gaze_state == "converged", 60, "the initial gaze to converge")
+    image_before = camera_panel_image(page)
+    target_before = ui.snapshot().target_m.copy()
+
+    # --- drag the gizmo's z arrow upward with the mouse: the target moves up in PyBullet.
+    scale = 0.3  # the gizmo's scale (vsdemo/ui.py: add_transform_controls)
+    centre, tip = project(cam, box, [target_before, target_before + [0, 0, 0.85 * scale]])
+    direction = (tip - centre) / np.linalg.norm(tip - centre)
+    page.mouse.move(*tip)
+    page.mouse.down()
+    for k in range(1, 21):
+        page.mouse.move(*(tip + direction * 4 * k))
+        time.sleep(0.03)
+    page.mouse.up()
+    t_drag = ui.snapshot().t
+    moved = poll(lambda: ui.snapshot().target_m[2] - target_before[2] > 0.05 and ui.snapshot().target_m,
+                 20, "the target to move up in the simulation")
+    assert np.linalg.norm(moved[:2] - target_before[:2]) < 0.02  # along z only
+    assert ui.snapshot().script_playing is False
+
+    # The gaze error jumps (the controller sees the target off-centre), then converges.
+    peak = 0.0
+
+    def converged():
+        nonlocal peak
+        s = ui.snapshot()
+        if s.gaze_error_px is not None:
+            peak = max(peak, math.hypot(*s.gaze_error_px))
+        return peak > 8.0 and s.gaze_state == "converged" and s.t > t_drag + 0.5
+
+    poll(converged, 60, "the gaze error to jump and converge", interval_s=0.02)
+    poll(lambda: re.search(r"gaze\s+converged", page_text(page)), 20, "'converged' on the page")
+    error_px = status_value(page, "gaze error")
+    assert error_px is not None and error_px < 3.0, page_text(page)
+
+    # --- the camera panel shows the new view (the head turned up).
+    image_after = poll(lambda: (im := camera_panel_image(page)).shape == image_before.shape
+                       and np.abs(im - image_before).mean() > 3.0 and im, 20, "the camera panel to change")
+    assert np.abs(image_after - image_before).mean() > 3.0
+
+    # --- a second tab closing, and garbage from a client, change nothing for this tab.
+    page2 = context.new_page()
+    page2.goto(ui.url)
+    poll(lambda: len(app.server.get_clients()) >= 2, 30, "the second tab to connect")
+    page2.close()
+    poll(lambda: len(app.server.get_clients()) == 1, 30, "the second tab to disconnect")
+    _send_garbage(ui)
+    t_now = sim_time(page)
+    poll(lambda: sim_time(page) > t_now + 0.2, 30, "sim time to keep running for the first tab")
+    s = ui.snapshot()
+    assert s.status == "running" and not s.fell and all(math.isfinite(v) for g in s.gains.values() for v in g)
+
+
+def _send_garbage(ui) -> None:
+    """Bytes that are no viser message, then well-formed updates with NaN / absurd values."""
+    import viser
+    from viser import _messages
+    from websockets.sync.client import connect
+
+    app = ui.app
+    with connect(f"ws://127.0.0.1:{ui.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        ws.send(b"\x00\xffnot msgpack at all")
+        try:
+            ws.recv(timeout=2)  # viser drops this connection (only this one)
+        except Exception:
+            pass
+    with connect(f"ws://127.0.0.1:{ui.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        for handle, value in ((app.k_slider, float("nan")), (app.w_slider, 1e12)):
+            ws.send(_messages.GuiUpdateMessage(handle._impl.uuid, {"value": value}).serialize())
+        time.sleep(1.0)
