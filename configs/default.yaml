@@ -43,6 +43,11 @@ controller:
     safety_fraction: 0.01            # ... and stops the joint this fraction from it
     damper_gain_rad_s: 0.5           # ξ: velocity allowed toward the limit at the interactive distance
     enabled_torque_limits: true      # |M q̈ + h − Jcᵀf| ≤ τ_max on every joint
+  self_collision:                     # velocity dampers on distances of robot config pairs
+    enabled: true
+    safety_distance_m: 0.02          # d_s
+    interactive_distance_m: 0.06     # d_i
+    damper_gain_m_s: 0.2             # ξ: approach speed allowed at d_i
   acceleration_regularization: 1.0e-4  # w/2 ‖q̈‖²: strict convexity
   fallback_damping: 10.0             # failed solve: q̈ = −this · q̇ on the joints [1/s]
 
@@ -112,8 +117,9 @@ fov:                       # eq. 23: keep the tracked features (target, landmark
   interactive_px: 30.0     # δ_i (> δ_s)
   xi: 0.003
   xi_off: 1.0e-4
-  slack_weight: 1.0e+4     # eq. 15: above every task (CoM 1000), so hard in practice; yet
-                           # the QP stays feasible (1e5+ made DAQP slow: conditioning)
+  hard: true               # slacks held at 0, released for a tick only if the QP is infeasible
+  slack_weight: 1.0e+4     # eq. 15: w of the slacks when released (or always, if hard: false);
+                           # above every task (CoM 1000); 1e5+ made DAQP slow (conditioning)
   use_Le_dot: true
 occlusion:                 # eq. 24: keep the wall's sampled edge out of the image
   enabled: false
@@ -121,6 +127,7 @@ occlusion:                 # eq. 24: keep the wall's sampled edge out of the ima
   interactive_px: 30.0
   xi: 0.003
   xi_off: 1.0e-4
+  hard: true
   slack_weight: 1.0e+4
   use_Le_dot: true
 

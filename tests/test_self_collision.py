@@ -7,12 +7,13 @@ the distance is a smooth function of q: separated by > 5 mm (the signed distance
 is checked too, apart), and with witness points that move continuously (the same second
 difference at two step sizes, i.e. no feature switch of the polytopes within the step).
 
-- ∂d/∂q: central differences, h = 1e-6, absolute tolerance 1e-6 (observed < 1e-8);
+- ∂d/∂q: central differences, h = 1e-6, absolute tolerance 1e-6 (observed < 1e-8; in penetration,
+  where d is EPA's signed distance, 1e-5);
 - drift of the body-fixed witness points with n frozen (what the constraint uses): central
-  differences of nᵀ(v_pb − v_pa) along q(t), tolerance 1e-6 · max(1, |drift|) (observed ~1e-10);
+  differences of nᵀ(v_pb − v_pa) along q(t), tolerance 1e-6 · max(1, |drift|) (observed ~1e-9);
 - the TRUE d̈ (second difference of d, h = 1e-4) equals the drift plus the neglected terms the
   docstring lists, ṅᵀ(v_pb − v_pa) + nᵀ[ω_b × (ṗ_b − v_pb) − ω_a × (ṗ_a − v_pa)] (ṅ, ṗ by central
-  differences), tolerance 1e-4 · max(1, |d̈|) (observed ~1e-7): nothing else is neglected.
+  differences), tolerance 1e-4 · max(1, |d̈|) (observed ≤ 2e-5): nothing else is neglected.
 """
 
 import time
@@ -164,7 +165,7 @@ def test_witness_points_and_normal(sc, state, samples):
 def test_distance_jacobian_vs_finite_differences(robot, sc, state, samples):
     model = robot.model
     rng = np.random.default_rng(SEED + 1)
-    checked, worst = 0, 0.0
+    checked, penetrating, worst = 0, 0, 0.0
     for q, _ in samples:
         d, J = terms(sc, state, q, np.zeros(model.nv))[:2]
         for _ in range(3):
@@ -175,13 +176,14 @@ def test_distance_jacobian_vs_finite_differences(robot, sc, state, samples):
             separated = d > MIN_DISTANCE
             assert np.all(err[separated] < TOL1), (err, d)
             # signed distance in penetration (EPA): the same formula holds
-            assert np.all(err[~separated & (d < -MIN_DISTANCE)] < 1e3 * TOL1), (err, d)
+            assert np.all(err[~separated & (d < -MIN_DISTANCE)] < 10 * TOL1), (err, d)
+            penetrating += int((d < -MIN_DISTANCE).sum())
             checked += int(separated.sum())
             worst = max(worst, float(err[separated].max(initial=0.0)))
             # teeth: the rows with the normal reversed (or a → b swapped) miss by far
             assert np.max(np.abs(-J @ u - fd)[separated]) > 1e3 * TOL1
     assert checked >= 0.7 * N_SAMPLES * 3 * sc.rows
-    print(f"\n∂d/∂q vs FD: {checked} checks, worst error {worst:.1e}")
+    print(f"\n∂d/∂q vs FD: {checked} checks, worst error {worst:.1e} (+ {penetrating} in penetration)")
 
 
 def _body_point_velocity(model, data, q, v, jid, p_local):

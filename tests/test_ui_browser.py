@@ -50,15 +50,27 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def poll(predicate, timeout_s: float, what: str, interval_s: float = 0.2):
+def poll(predicate, timeout_s: float, what: str, interval_s: float = 0.2, detail=None):
+    """The first value of predicate() that is not None/False; fails after timeout_s."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = predicate()
-        if value:
+        if value is not None and value is not False:
             return value
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            extra = f": {detail()}" if detail is not None else ""
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}{extra}")
         time.sleep(interval_s)
+
+
+def describe(s) -> str:
+    """The loop's state in one line, for failure messages."""
+    if s is None:
+        return "no snapshot"
+    e = None if s.gaze_error_px is None else tuple(round(v, 1) for v in s.gaze_error_px)
+    target = None if s.target_m is None else tuple(round(float(v), 3) for v in s.target_m)
+    return (f"t={s.t:.2f} status={s.status} gaze={s.gaze_state} error_px={e} target={target} "
+            f"rtf={s.rtf:.2f} fell={s.fell} {s.error}")
 
 
 # ----------------------------------------------------------------------------- command line
@@ -293,7 +305,8 @@ def test_ui_in_a_real_browser(browser_ui):
             peak = max(peak, math.hypot(*s.gaze_error_px))
         return peak > 8.0 and s.gaze_state == "converged" and s.t > t_drag + 0.5
 
-    poll(converged, 60, "the gaze error to jump and converge", interval_s=0.02)
+    poll(converged, 60, "the gaze error to jump and converge", interval_s=0.02,
+         detail=lambda: f"peak {peak:.1f} px, {describe(ui.snapshot())}")
     poll(lambda: re.search(r"gaze\s+converged", page_text(page)), 20, "'converged' on the page")
     error_px = status_value(page, "gaze error")
     assert error_px is not None and error_px < 3.0, page_text(page)
@@ -313,7 +326,12 @@ def test_ui_in_a_real_browser(browser_ui):
     t_now = sim_time(page)
     poll(lambda: sim_time(page) > t_now + 0.2, 30, "sim time to keep running for the first tab")
     s = ui.snapshot()
-    assert s.status == "running" and not s.fell and all(math.isfinite(v) for g in s.gains.values() for v in g)
+    assert s.status == "running" and not s.fell
+    from vsdemo.ui import GAIN_RANGES
+
+    for gains in s.gains.values():  # every gain in the loop is still finite and in its range
+        assert all(lo <= v <= hi for v, (lo, hi) in zip(gains, GAIN_RANGES.values())), s.gains
+    assert app.gain_task.value in app._gains and math.isfinite(app.k_slider.value)
 
 
 def _send_garbage(ui) -> None:
@@ -330,6 +348,6 @@ def _send_garbage(ui) -> None:
         except Exception:
             pass
     with connect(f"ws://127.0.0.1:{ui.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
-        for handle, value in ((app.k_slider, float("nan")), (app.w_slider, 1e12)):
+        for handle, value in ((app.k_slider, float("nan")), (app.zeta_slider, -1e12), (app.gain_task, "nope")):
             ws.send(_messages.GuiUpdateMessage(handle._impl.uuid, {"value": value}).serialize())
         time.sleep(1.0)

@@ -38,7 +38,9 @@ Why the comparison is fair, and what differs:
   bounds, so TSID turns every bound and every two-sided row into two one-sided inequalities.
 - Drift of frame tasks: ours uses pinocchio's spatial acceleration (the derivative of the LOCAL
   twist), TSID the classical one; TSID has no q̈ regularizer (ours: 1e-4), its solver adds 1e-8
-  to the Hessian's diagonal. So the solutions are close, not equal (``qdd_diff_vs_tsid``).
+  to the Hessian's diagonal. So the solutions are close, not equal: ``qdd_diff_vs_tsid`` is the
+  largest |q̈_ours − q̈_tsid| per tick (about 4e-4 rad/s² on accelerations of ~1 rad/s² when
+  this was written), i.e. both sides solve the same problem.
 """
 
 from __future__ import annotations
@@ -89,8 +91,9 @@ def import_tsid():
 class BenchmarkSE3Task(Task):
     """BENCHMARK-ONLY SE3 task of a frame (the package has no plain frame SE3 task yet).
 
-    Error in the frame's LOCAL frame, e = log6(oMf⁻¹ · oM_goal) (TSID's errorInSE3); the LOCAL
-    twist ν = J q̇ (pinocchio LOCAL Jacobian); eq. 12 with a static goal asks ν̇* = kp e − kd ν,
+    Error in the frame's LOCAL frame, as TSID's errorInSE3: with E = oMf⁻¹ · oM_goal,
+    e = [translation(E); log3(rotation(E))] (decoupled, not log6); the LOCAL twist ν = J q̇
+    (pinocchio LOCAL Jacobian); eq. 12 with a static goal asks ν̇* = kp e − kd ν,
     and ν̇ = J q̈ + (J̇q̇) with J̇q̇ pinocchio's spatial acceleration at q̈ = 0 (the derivative of
     the LOCAL twist). Objective ``w/2 ‖J q̈ − (ν̇* − J̇q̇)‖²``.
     """
@@ -103,7 +106,8 @@ class BenchmarkSE3Task(Task):
         self.goal = goal
 
     def error(self, state: RobotState) -> np.ndarray:
-        return pin.log6(state.placement(self.frame_id).actInv(self.goal)).vector
+        E = state.placement(self.frame_id).actInv(self.goal)
+        return np.concatenate([E.translation, pin.log3(E.rotation)])
 
     def objective(self, state: RobotState) -> Objective:
         J = state.jacobian(self.frame_id, LOCAL)
@@ -242,6 +246,14 @@ class TsidController:
         return t1 - t0, t2 - t1, (qdd if ok and np.all(np.isfinite(qdd)) else None)
 
 
+def _tsid_version(tsid) -> str:
+    """tsid has no __version__: read the stamp benchmarks/build_tsid.sh leaves in its prefix."""
+    stamp = Path(tsid.__file__).resolve().parents[4] / ".built"  # <prefix>/lib/pythonX.Y/site-packages/tsid
+    if stamp.is_file():
+        return stamp.read_text().split(" pinocchio")[0].replace("tsid ", "")
+    return getattr(tsid, "__version__", "unknown")
+
+
 def _stats_ms(seconds) -> dict:
     a = np.asarray(seconds, dtype=float) * 1e3
     if a.size == 0:
@@ -325,7 +337,7 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
             "tsid": theirs.sizes,
             "tsid_no_limits": bare.sizes,
         },
-        "versions": {"tsid": getattr(tsid, "__version__", "?"), "pinocchio": pin.__version__},
+        "versions": {"tsid": _tsid_version(tsid), "pinocchio": pin.__version__},
         "record_s": t_record,
     }
     tsid_median = result["tsid_ms"]["median"]

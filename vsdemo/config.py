@@ -86,6 +86,7 @@ class RobotConfig:
     torque_limits_Nm: dict[str, float]    # overrides of the URDF's effort limits
     velocity_limit_scale: float = bounded(0.0, 1.0, lo_open=True)
     markers: dict[str, MarkerConfig]      # coloured dots added to the URDF (hand pose by vision)
+    self_collision_pairs: list[tuple[str, str]]  # link pairs kept apart (convex hulls)
     position_gain: float = positive()     # PyBullet POSITION_CONTROL positionGain (position mode)
     velocity_gain: float = positive()     # PyBullet POSITION_CONTROL velocityGain (position mode)
 
@@ -132,6 +133,14 @@ class JointLimitsConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class SelfCollisionConfig:
+    enabled: bool
+    safety_distance_m: float = positive()       # d_s: approach speed reaches 0; closer: pushed apart
+    interactive_distance_m: float = positive()  # d_i > d_s: the damper row activates below this
+    damper_gain_m_s: float = positive()         # ξ: approach speed allowed at d_i
+
+
+@dataclasses.dataclass(frozen=True)
 class ControllerConfig:
     solver: Literal["daqp", "osqp"]
     osqp_eps: float = positive()
@@ -141,6 +150,7 @@ class ControllerConfig:
     posture: GainsConfig
     contacts: ContactConfig
     joint_limits: JointLimitsConfig
+    self_collision: SelfCollisionConfig
     acceleration_regularization: float = nonneg()
     fallback_damping: float = nonneg()     # on a failed solve: qdd = -fallback_damping * qd
 
@@ -239,7 +249,8 @@ class ImageBoundConfig:
     interactive_px: float = bounded(0.0, 1000.0)   # δ_i > δ_s
     xi: float = positive()                          # ξ: displacement per control step (normalized)
     xi_off: float = nonneg()                        # ξ_off (normalized, per step)
-    slack_weight: float = positive()                # eq. 15: w of the slack; large = hard in practice
+    hard: bool                                      # slacks only when the QP is infeasible without them
+    slack_weight: float = positive()                # eq. 15: w of the slack
     use_Le_dot: bool
 
 
@@ -458,6 +469,12 @@ def _check_relations(cfg: RunConfig) -> None:
             raise ConfigError(f"{name}.enabled: needs camera.enabled")
     if cfg.occlusion.enabled and not cfg.wall.enabled:
         raise ConfigError("occlusion.enabled: needs wall.enabled (the occluder)")
+    sc = cfg.controller.self_collision
+    if sc.safety_distance_m >= sc.interactive_distance_m:
+        raise ConfigError(
+            "controller.self_collision.safety_distance_m: must be < interactive_distance_m "
+            f"({sc.interactive_distance_m}), got {sc.safety_distance_m}"
+        )
     lo, hi = cfg.sim.fall_base_height_band_m
     if lo >= hi:
         raise ConfigError(f"sim.fall_base_height_band_m: lower must be < upper, got [{lo}, {hi}]")

@@ -2,7 +2,9 @@
 
 Decision variables x = [q̈ (nv), f (3 per sole corner, world axes)]. Hard constraints:
 floating-base dynamics, zero acceleration of contacting feet, friction pyramids and unilateral
-normal forces, joint limits (velocity dampers) and velocity limits, torque limits. Objectives,
+normal forces, joint limits (velocity dampers) and velocity limits, torque limits,
+self-collision (velocity dampers on distances); the visibility inequalities of Sec. III are
+added by the loop (:meth:`add_constraint`). Objectives,
 weighted (eq. 32): CoM, base orientation, posture, small regularizers; the weights follow eq. 33
 (see configs/default.yaml). A failed solve never raises out of :meth:`step`: the command falls
 back to holding the posture with damping and the failure is counted.
@@ -24,6 +26,7 @@ from .constraints import (
     JointLimits,
     TorqueLimits,
 )
+from .constraints.self_collision import SelfCollision
 from .constraints.torque_limits import joint_torques
 from .qp import INF, Bounds, NoSolution, QPLayout, QPProblem, make_solver
 from .robot import Robot
@@ -63,6 +66,7 @@ class TickTiming:
 class ControllerStats:
     ticks: int = 0
     qp_failures: int = 0
+    relaxed_ticks: int = 0      # ticks whose hard slacks had to be released (infeasible without)
     last_failure: str = ""
     timings: list[TickTiming] = field(default_factory=list)
 
@@ -112,6 +116,14 @@ class WholeBodyController:
         self.row_constraints = [self.dynamics, self.contact_acceleration, self.friction]
         if c.joint_limits.enabled_torque_limits:
             self.row_constraints.append(TorqueLimits(self.contacts, self.n_variables, nv, robot.tau_max))
+        self.self_collision: SelfCollision | None = None
+        sc = c.self_collision
+        if sc.enabled:
+            self.self_collision = SelfCollision(
+                robot, [tuple(p) for p in robot.cfg.self_collision_pairs], self.qdd_cols, dt,
+                sc.safety_distance_m, sc.interactive_distance_m, sc.damper_gain_m_s,
+            )
+            self.row_constraints.append(self.self_collision)
         self.slack_bounds: list[Bounds] = []
         self.layout: QPLayout | None = None  # fixed at the first solve (see finalize)
         self.stats = ControllerStats()
@@ -122,10 +134,14 @@ class WholeBodyController:
 
     # ------------------------------------------------------------------ set-up
 
-    def add_constraint(self, constraint, slack_weight: float | None = None) -> None:
-        """Register a row constraint before the first solve. With ``slack_weight``, every row gets
-        a slack s ≥ 0 (A x − s ≤ u) costed w/2 ‖s‖² (eq. 15): very large w keeps it hard in
-        practice while the QP stays feasible when the bound cannot be held."""
+    def add_constraint(self, constraint, slack_weight: float | None = None, hard: bool = True) -> None:
+        """Register a row constraint before the first solve.
+
+        With ``slack_weight`` every row gets a slack s ≥ 0 (A x − s ≤ u) costed w/2 ‖s‖² (eq. 15).
+        ``hard``: the slacks are held at 0 and released only for a tick whose QP is infeasible
+        without them (then re-solved once: the bound gives way, balance does not); otherwise
+        they are always free (a soft constraint of weight w).
+        """
         if self.layout is not None:
             raise RuntimeError("add_constraint after the QP layout was fixed")
         if slack_weight is not None:
@@ -133,7 +149,8 @@ class WholeBodyController:
             self.n_variables = cols.stop
             constraint.slack_cols = cols
             self.tasks.append(Regularization(slack_weight, cols, constraint.rows, name=f"{constraint.name}_slack"))
-            self.slack_bounds.append(Bounds(f"{constraint.name}_slack", np.zeros(constraint.rows), np.full(constraint.rows, INF), cols))
+            upper = np.zeros(constraint.rows) if hard else np.full(constraint.rows, INF)
+            self.slack_bounds.append(Bounds(f"{constraint.name}_slack", np.zeros(constraint.rows), upper, cols))
         self.row_constraints.append(constraint)
 
     def finalize(self) -> None:
@@ -174,7 +191,15 @@ class WholeBodyController:
         problem = self.build_problem()
         t0 = time.perf_counter()
         try:
-            x = self.solver.solve(problem).x
+            try:
+                x = self.solver.solve(problem).x
+            except NoSolution:
+                if not self.slack_bounds:
+                    raise
+                for b in self.slack_bounds:  # hard visibility bounds give way for this tick only
+                    problem.ub[b.cols] = INF
+                x = self.solver.solve(problem).x
+                self.stats.relaxed_ticks += 1
             self.last_x = x
             qdd, forces = x[self.qdd_cols], x[self.force_cols]
             command = Command(qdd, forces, joint_torques(self.state, self.contacts, qdd, forces), True)

@@ -217,12 +217,12 @@ class ClosedLoop:
             b = cfg.fov
             self.fov = FieldOfView(self.camera, robot.camera_frame_id, qdd, len(self.fov_features), self.dt,
                                    b.safety_px, b.interactive_px, b.xi, b.xi_off, b.use_Le_dot)
-            self.controller.add_constraint(self.fov, slack_weight=b.slack_weight)
+            self.controller.add_constraint(self.fov, slack_weight=b.slack_weight, hard=b.hard)
         if cfg.occlusion.enabled:
             b = cfg.occlusion
             self.occlusion = OcclusionAvoidance(self.camera, robot.camera_frame_id, qdd, self.wall_points_world,
                                                 self.dt, b.safety_px, b.interactive_px, b.xi, b.xi_off, b.use_Le_dot)
-            self.controller.add_constraint(self.occlusion, slack_weight=b.slack_weight)
+            self.controller.add_constraint(self.occlusion, slack_weight=b.slack_weight, hard=b.hard)
 
     def slack(self, constraint) -> np.ndarray:
         """The slack the last valid QP solution used on a constraint's rows (eq. 15)."""

@@ -287,6 +287,55 @@ class HandScenario(Scenario):
         return super().plots(log, cfg, out_dir) + [path]
 
 
+class SelfCollisionScenario(HandScenario):
+    """A hand goal inside the torso: every listed pair must stay above its safety distance.
+    Distances are measured on the SIMULATED configuration (the controller's collision geometry
+    evaluated at the simulator's q), so the metric does not trust the controller's estimate."""
+
+    def __init__(self, loop: ClosedLoop):
+        super().__init__(loop)
+        from .constraints.self_collision import SelfCollision
+        from .state import RobotState
+
+        sc = loop.cfg.controller.self_collision
+        pairs = [tuple(p) for p in loop.robot.cfg.self_collision_pairs]
+        # Our own instance: it measures whether or not the controller uses the constraint.
+        self._meter = SelfCollision(loop.robot, pairs, loop.controller.qdd_cols, loop.dt, sc.safety_distance_m,
+                                    sc.interactive_distance_m, sc.damper_gain_m_s)
+        self._true_state = RobotState(loop.robot)
+
+    def row(self) -> dict:
+        row = super().row()
+        s = self.loop.last_state
+        self._true_state.update(s.q, s.v)
+        controller_sc = self.loop.controller.self_collision
+        row["truth.self_collision.distance_m"] = self._meter.compute_distances(self._true_state).copy()
+        row["constraints.self_collision.active"] = bool(controller_sc is not None and controller_sc.active.any())
+        return row
+
+    @classmethod
+    def metrics(cls, log: dict, cfg: RunConfig) -> dict:
+        out = super().metrics(log, cfg)
+        d = log["truth.self_collision.distance_m"]
+        sc = cfg.controller.self_collision
+        out["constraints"]["self_collision"] = {
+            "enabled": sc.enabled,
+            "min_distance_m": float(np.min(d)),
+            "min_distance_per_pair_m": [float(x) for x in np.min(d, axis=0)],
+            "safety_distance_m": sc.safety_distance_m,
+            "max_violation_m": float(max(0.0, sc.safety_distance_m - np.min(d))),
+            "active_fraction": float(np.mean(log["constraints.self_collision.active"])),
+        }
+        return out
+
+    def success_failures(self, summary: dict) -> list[str]:
+        failures = Scenario.success_failures(self, summary)  # the goal is unreachable on purpose
+        c = summary["constraints"]["self_collision"]
+        if c["max_violation_m"] > 1e-3:
+            failures.append(f"self-collision: a pair came {c['max_violation_m'] * 1000:.1f} mm past its safety distance")
+        return failures
+
+
 SCENARIOS: dict[str, type[Scenario]] = {
     "stand": Scenario,
     "push": Scenario,
@@ -294,6 +343,7 @@ SCENARIOS: dict[str, type[Scenario]] = {
     "gaze_occlusion": VisibilityScenario,
     "fov": VisibilityScenario,
     "hand_pbvs_model_error": HandScenario,
+    "self_collision": SelfCollisionScenario,
 }
 
 

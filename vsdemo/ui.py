@@ -911,10 +911,8 @@ class App:
             "/target_gizmo", scale=0.3, disable_rotations=True, position=cfg.target.start_m,
             visible=cfg.target.enabled, depth_test=False, line_width=3.0,
         )
-        self.gizmo.on_update(self._on_gizmo)
-        self.gizmo.on_drag_start(lambda _: self._set_dragging(True))
-        self.gizmo.on_drag_end(lambda _: self._set_dragging(False))
         self._dragging = False
+        self.gizmo.on_update(self._on_gizmo)
         # The PBVS hand goal: shown as axes for now; its gizmo (a second transform control
         # sending ("hand_goal", pose) through self.commands) is the next step.
         self.hand_goal = scene.add_frame("/hand_goal", axes_length=0.12, axes_radius=0.006, visible=False)
@@ -922,14 +920,14 @@ class App:
                                                 color=(30, 110, 230), thickness=0.006, visible=False)
         self.com_sphere = scene.add_icosphere("/com", radius=0.025, color=(250, 200, 0), visible=False)
         self.com_ground = scene.add_icosphere("/com_ground", radius=0.015, color=(250, 200, 0), visible=False)
-        self.com_line = scene.add_line_segments("/com_line", np.zeros((1, 2, 3)), (250, 200, 0), line_width=2.0,
-                                                visible=False)
+        self.com_line = scene.add_line_segments("/com_line", np.zeros((1, 2, 3)), (250, 200, 0), thickness=2.0,
+                                                thickness_units="screen", visible=False)
         self.polygon = scene.add_line_segments("/support_polygon", np.zeros((1, 2, 3)), (20, 160, 60),
-                                               line_width=3.0, visible=False)
+                                               thickness=3.0, thickness_units="screen", visible=False)
         self.forces = scene.add_arrows("/contact_forces", np.zeros((1, 2, 3)), (40, 90, 255),
                                        shaft_radius=0.004, head_radius=0.010, head_length=0.025, visible=False)
         self.gaze_line = scene.add_line_segments("/gaze_line", np.zeros((1, 2, 3)), (230, 20, 20),
-                                                 line_width=1.5, visible=False)
+                                                 thickness=1.5, thickness_units="screen", visible=False)
 
         # ---------------------------------------------------------------- left panel: camera, plot, status
         panel = gui.add_panel()
@@ -1014,10 +1012,9 @@ class App:
 
     # ------------------------------------------------------------------ callbacks (write commands only)
 
-    def _set_dragging(self, value: bool) -> None:
-        self._dragging = value
-
-    def _on_gizmo(self, _event) -> None:
+    def _on_gizmo(self, event) -> None:
+        phase = getattr(event, "phase", "update")
+        self._dragging = phase != "end"
         p = clamp_target(self.gizmo.position)
         if p is None:  # garbage from a client: put the gizmo back where the target is
             s = self.backend.latest()
@@ -1081,6 +1078,8 @@ class App:
     def _show_gains(self) -> None:
         task = self.gain_task.value
         if task not in self._gains:
+            if task not in GAIN_TASKS:
+                self.gain_task.value = "gaze"
             return
         k, zeta, w = self._gains[task]
         self._suppress_gain_events = True
@@ -1093,11 +1092,17 @@ class App:
         if self._suppress_gain_events:
             return
         task = self.gain_task.value
-        gains = clamp_gains((self.k_slider.value, self.zeta_slider.value, self.w_slider.value))
-        if task not in GAIN_TASKS or gains is None:
-            self._show_gains()  # a bad value from a client: show the valid ones again
+        if task not in GAIN_TASKS:  # a bad value from a client
+            self.gain_task.value = "gaze"
+            return
+        raw = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
+        gains = clamp_gains(raw)
+        if gains is None:
+            self._show_gains()  # NaN or garbage from a client: every tab shows the valid values again
             return
         self._gains[task] = gains
+        if gains != tuple(raw):
+            self._show_gains()  # clamped into the slider ranges
         self.commands.set(("gains", task), gains)
 
     def _on_push(self) -> None:

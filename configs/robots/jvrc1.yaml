@@ -65,6 +65,26 @@ markers:
       - {position_m: [0.055, 0.035, -0.06], color: yellow}
       - {position_m: [0.08, -0.035, -0.06], color: magenta}
 
+# Self-collision pairs: link names, each standing for its rigid body of the reduced model (the
+# locked fingers belong to the wrist); distances between convex hulls of the collision meshes.
+# At half-sitting all are > 0.13 m.
+self_collision_pairs:
+  - [R_ELBOW_P_S, WAIST_R_S]    # right forearm - chest
+  - [R_ELBOW_P_S, PELVIS_S]     # right forearm - pelvis
+  - [R_ELBOW_P_S, R_HIP_Y_S]    # right forearm - thigh
+  - [R_WRIST_Y_S, WAIST_R_S]    # right hand - chest
+  - [R_WRIST_Y_S, PELVIS_S]     # right hand - pelvis
+  - [R_WRIST_Y_S, R_HIP_Y_S]    # right hand - thigh
+  - [R_WRIST_Y_S, NECK_P_S]     # right hand - head
+  - [L_ELBOW_P_S, WAIST_R_S]
+  - [L_ELBOW_P_S, PELVIS_S]
+  - [L_ELBOW_P_S, L_HIP_Y_S]
+  - [L_WRIST_Y_S, WAIST_R_S]
+  - [L_WRIST_Y_S, PELVIS_S]
+  - [L_WRIST_Y_S, L_HIP_Y_S]
+  - [L_WRIST_Y_S, NECK_P_S]
+  - [R_WRIST_Y_S, L_WRIST_Y_S]  # hand - hand
+
 torque_limit_scale: 1.0                # applied to the URDF effort limits
 torque_limits_Nm: {}                   # per-joint overrides of the URDF effort [N m]
 velocity_limit_scale: 1.0              # applied to the URDF velocity limits

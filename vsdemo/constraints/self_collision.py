@@ -1,23 +1,27 @@
 """Self-collision avoidance: a velocity damper on the distance between chosen pairs of bodies.
 
-Geometry. One convex hull per rigid body of the REDUCED model (the fingers, locked, belong to the
-wrist), built from the processed URDF's collision meshes (``pin.buildGeomFromUrdf`` on
-``robot.model``: every mesh of the body, expressed in its joint frame, merged, hulled with
-scipy's Qhull; the PyPI coal is built without Qhull), held in a ``pin.GeometryModel`` whose
-collision pairs are the configured pairs. Why hulls and not the raw meshes or fitted capsules
-(measured on the 15 default pairs, half-sitting, 2-core machine):
+Geometry. One convex hull per rigid body of the REDUCED model (the locked fingers belong to the
+wrist, so the hand's hull wraps palm and fingers), built from the processed URDF's collision
+meshes (``pin.buildGeomFromUrdf`` on ``robot.model``; every mesh of the body in its joint frame,
+merged and hulled with scipy's Qhull, as the PyPI coal is built without Qhull), held in a
+``pin.GeometryModel`` whose collision pairs are the configured pairs. Measured on the 15 default
+pairs (CPU time, the project's shared 2-core machine):
 
-- raw collision meshes (BVH, 111 mesh-mesh pairs): ~1.1 ms per tick, the whole tick budget, and
-  no signed distance once the meshes interpenetrate;
-- convex hulls (54-189 vertices per body): all 15 distances in ~8 µs in C++
-  (``updateGeometryPlacements`` + ``computeDistances``), GJK with EPA for a signed distance when
-  they overlap; the hull is what PyBullet itself collides for a mesh on a moving link, so it
-  is faithful to the meshes (it only fills their concavities, conservatively);
-- capsules would be as cheap but fatten the boxy chest (0.20 x 0.35 x 0.44 m) by several cm
-  where the hands work.
+- raw collision meshes (BVH, 111 mesh-mesh pairs): 10.6 ms through ``pin.computeDistances``
+  (1.1 ms calling coal pair by pair), i.e. over the whole tick, and no signed distance once the
+  meshes overlap;
+- convex hulls (54-189 vertices per body): 7.4 µs for all 15 pairs in C++
+  (``updateGeometryPlacements`` + ``computeDistances``, GJK, EPA for a signed distance in
+  penetration; the tight GJK tolerance below costs nothing measurable). A hull is what PyBullet
+  collides for a mesh on a moving link, and it only fills the mesh's concavities (conservative);
+- capsules fitted to the same vertices: 0.7 µs, but 3-6 cm fatter than the hulls where the arms
+  work (forearm-chest 0.104 m instead of 0.165 m at half-sitting): they would eat most of a
+  d_i of a few cm.
 
-The per-tick cost is then Python: reading the results (~1 µs per pair) and, for the ACTIVE pairs
-only, two point Jacobians and drifts (~10 µs per pair); see the test's printed costs.
+Hulls, then: the C++ part is negligible and the cost is Python: ``constraint()`` takes ~12 µs when
+no pair is within d_i (standing), ~60 µs with 4 pairs active and ~100 µs with all 15 active
+(one ``computeJointJacobiansTimeVariation`` pass on this object's own pinocchio data, ~3 µs, then
+plain-float arithmetic per pair and two matrix products).
 
 Constraint. For pair (a, b), d the signed distance, p_a, p_b the witness points and
 n = (p_b − p_a)/d the unit normal (coal's, also defined in penetration, where d < 0 and
@@ -26,19 +30,26 @@ points fixed in their bodies:
 
     ḋ = nᵀ (v_pb − v_pa) = nᵀ (J_b − J_a) q̇            (J: world-aligned point Jacobians)
 
-which is exact (the witness points' sliding on the surfaces and the turning of n do not change d
-to first order). The acceleration used is
+which is exact where the witness points are unique (their sliding and the turning of n do not
+change d to first order). The acceleration used is
 
     d̈ ≈ nᵀ (J_b − J_a) q̈ + nᵀ (J̇_b q̇ − J̇_a q̇)        (J̇ q̇: classical acceleration of the
                                                         body-fixed points at q̈ = 0)
 
-and what it neglects, all quadratic in the velocity, is
+and what it neglects (tests/test_self_collision.py checks that this is all of it) is
 
     ṅᵀ (v_pb − v_pa) + nᵀ [ω_b × (ṗ_b − v_pb) − ω_a × (ṗ_a − v_pa)]
 
-(ṅ: the normal turning; ṗ − v_p: a witness point sliding over its body). Over one 5 ms step
-these are tiny; for a relative translation the first is ≥ 0 (distance between convex sets is
-convex in a translation), so neglecting it is conservative.
+(ṅ: the normal turning; ṗ − v_p: a witness point sliding over its body). These are quadratic in
+the velocity and NOT always small: for closest features that are vertices or edges, ṅᵀΔv =
+|Δv_⊥|²/d, which grows as bodies pass close by. Measured, the hand sliding past the chest at
+d = 4 cm with the arm joints at 0.3 rad/s: true d̈ (q̈ = 0) +3.2 m/s², estimate −0.44 m/s², an
+error of 0.018 m/s on the next velocity (9 % of ξ = 0.2 m/s); at 1 rad/s, 0.2 m/s. For a
+relative translation, or a rotation common to both bodies (then it is d|ω × n|²), the neglected
+part is ≥ 0 (distance between convex sets is convex in a translation): the estimate errs toward
+approach, so the damper brakes tangential motion near a body more than needed, never less. With
+different body rotations no sign is guaranteed. (mc_rtc/Tasks adds ṅ by a backward difference of
+n across ticks; not done here, the constraint is memoryless.)
 
 Velocity damper on the next velocity (the form of joint_limits.py), while d < d_i:
 
@@ -46,10 +57,12 @@ Velocity damper on the next velocity (the form of joint_limits.py), while d < d_
     ⇔   nᵀ(J_b − J_a) q̈ ≥ (−ξ ratio − ḋ)/Δt − nᵀ(J̇_b q̇ − J̇_a q̇),   ratio = (d − d_s)/(d_i − d_s)
 
 The approach speed allowed falls from ξ at d_i to 0 at d_s; past d_s the ratio is negative and
-the row pushes the bodies apart (ratio clipped at −1: at most ξ of separation speed is asked,
-also in a deep penetration, so the row cannot demand an arbitrarily violent motion). Inactive
-rows (d ≥ d_i) keep their place with a zero row and a −INF lower bound (fixed row count).
-Upper bounds are +INF.
+the row stays active and pushes the bodies apart (ratio clipped at −1: at most ξ of separation
+speed is asked, also in a deep penetration, so the row never demands a violent motion). Rows of
+pairs at d ≥ d_i (or that coal answered with a non-finite result) keep their place with a zero
+row and a −INF lower bound (fixed row count). Upper bounds are +INF. The row is hard: a pair
+entering d_i faster than ξ asks the whole braking in one tick, (|ḋ| − ξ)/Δt, which the QP may
+find infeasible together with the torque limits (the controller then falls back).
 """
 
 from __future__ import annotations
@@ -162,12 +175,15 @@ def build_collision_model(robot: Robot, links: list[str]) -> tuple[pin.GeometryM
 
 
 class SelfCollision:
-    """Velocity dampers on the distances of ``pairs`` (see the module docstring).
+    """Velocity dampers on the distances of ``pairs`` (link names; see the module docstring).
 
-    Per tick, after :meth:`constraint`: ``distances_m`` (signed), ``active``, ``normals``
-    (a→b), ``witness_a_m``, ``witness_b_m`` (world), and for the active pairs
-    ``distance_rates_m_s`` (ḋ), ``jacobian`` rows nᵀ(J_b − J_a) and ``drift`` nᵀ(J̇_b − J̇_a)q̇
-    (zero for inactive pairs). :meth:`distance_terms` computes the last three for every pair.
+    A row constraint on the q̈ columns ``qdd_cols``: ``rows = len(pairs)`` rows, always. Per tick,
+    after :meth:`constraint` (which needs ``state.update`` done for this tick): ``distances_m``
+    (signed, every pair), ``active`` (d < d_i and a valid answer), and for the pairs within d_i
+    ``normals`` (a → b), ``witness_a_m``, ``witness_b_m`` (world; NaN for the others),
+    ``distance_rates_m_s`` (ḋ), ``jacobian`` rows nᵀ(J_b − J_a) and ``drift`` nᵀ(J̇_b q̇ − J̇_a q̇)
+    (zero for the others). :meth:`distance_terms` computes them for every pair,
+    :meth:`compute_distances` only the distances.
     """
 
     name = "self_collision"

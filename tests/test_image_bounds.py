@@ -1,0 +1,145 @@
+"""The visibility inequalities (eq. 25-31): activation logic, rows against a finite-difference
+prediction of the feature motion, side choice of the occlusion "or", and degenerate inputs."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from vsdemo.camera import PinholeCamera, points_in_camera
+from vsdemo.constraints.image_bounds import INF, FieldOfView, OcclusionAvoidance, avoidance_bound
+from vsdemo.state import RobotState
+
+DT = 0.005
+CAMERA = PinholeCamera.from_horizontal_fov(320, 240, 1.0, 0.05, 10.0)
+
+
+def test_activation_walk_free_interactive_past_safety():
+    """ē = 1, δ_s = 0.1, δ_i = 0.3: e_s = 0.9, e_i = 0.7. The allowed step shrinks from ξ − ξ_off
+    at e_i to −ξ_off at e_s and keeps decreasing (pushing back) past e_s: still active."""
+    xi, xi_off = 0.01, 0.001
+    e = np.array([0.0, 0.69, 0.7001, 0.8, 0.9, 0.95, 1.0, 1.2])
+    rhs, active = avoidance_bound(e, np.ones_like(e), 0.1, 0.3, xi, xi_off)
+    assert list(active) == [False, False, True, True, True, True, True, True]
+    assert np.all(rhs[:2] == INF)
+    np.testing.assert_allclose(rhs[2], xi * (0.7001 - 0.9) / (0.7 - 0.9) - xi_off)
+    np.testing.assert_allclose(rhs[3], 0.5 * xi - xi_off)        # halfway: half the step
+    np.testing.assert_allclose(rhs[4], -xi_off)                  # at the safety bound: recede
+    assert rhs[5] < rhs[4] and rhs[6] < rhs[5] and rhs[7] < rhs[6]  # past it: pushed back harder
+    assert rhs[7] == pytest.approx(xi * (1.2 - 0.9) / (0.7 - 0.9) - xi_off)
+
+
+def test_nan_feature_is_inactive():
+    rhs, active = avoidance_bound(np.array([np.nan]), np.array([1.0]), 0.1, 0.3, 0.01, 0.0)
+    assert not active[0] and rhs[0] == INF
+
+
+@pytest.fixture(scope="module")
+def moving_state(robot):
+    rng = np.random.default_rng(3)
+    q = pin.integrate(robot.model, robot.neutral_half_sitting(), 0.05 * rng.standard_normal(robot.nv))
+    v = 0.4 * rng.standard_normal(robot.nv)
+    a = 3.0 * rng.standard_normal(robot.nv)
+    state = RobotState(robot)
+    state.update(q, v)
+    return q, v, a, state
+
+
+def to_world(T, P_camera) -> np.ndarray:
+    """Camera-frame points (N, 3) to world points."""
+    return np.asarray(P_camera, float) @ T.rotation.T + T.translation
+
+
+def project(robot, q, P_world):
+    s = RobotState(robot)
+    s.update(q, np.zeros(robot.nv))
+    P = points_in_camera(s.placement(robot.camera_frame_id), P_world)
+    return P[:, :2] / P[:, 2:3]
+
+
+def displacement_gap(robot, moving_state, dt, use_Le_dot):
+    """max |predicted − actual| one-step displacement of 3 occluder points (all rows active)."""
+    q, v, a, state = moving_state
+    T = state.placement(robot.camera_frame_id)
+    P_world = to_world(T, [[0.3, -0.2, 1.5], [-0.4, 0.25, 2.0], [0.1, 0.1, 0.8]])
+    # Huge interactive margin: every row active (the side each point is held beyond is fixed).
+    occ = OcclusionAvoidance(CAMERA, robot.camera_frame_id, slice(0, robot.nv), P_world, dt,
+                             safety_px=1000.0, interactive_px=5000.0, xi=0.01, xi_off=0.0, use_Le_dot=use_Le_dot)
+    c = occ.constraint(state)
+    assert occ.active.all()
+    x, y, _ = occ.projected.T
+    inward = np.array([1.0, -1.0, 1.0, -1.0])[occ.side]  # the row bounds inward·e ≤ ē
+    axis = np.array([0, 0, 1, 1])[occ.side]
+    e_k = inward * np.stack([x, y], 1)[np.arange(3), axis]
+    e_bar = inward * np.array(occ.bounds_xy)[occ.side]
+    f = np.where(axis == 0, CAMERA.fx, CAMERA.fy)
+    rhs, _ = avoidance_bound(e_k, e_bar, 1000.0 / f, 5000.0 / f, 0.01, 0.0)
+    # Row: A q̈ ≤ u with u = (rhs − ė Δt)/(½Δt²) − drift, so ė Δt + ½Δt²(A q̈ + drift) = rhs − ½Δt²(u − A q̈).
+    predicted = rhs - 0.5 * dt * dt * (c.upper - c.A @ a)
+    moved = pin.integrate(robot.model, q, v * dt + 0.5 * a * dt * dt)
+    actual = inward * (project(robot, moved, P_world) - project(robot, q, P_world))[np.arange(3), axis]
+    return np.max(np.abs(predicted - actual))
+
+
+def test_rows_predict_the_feature_displacement_to_second_order(robot, moving_state):
+    """Apply q̈ for one Δt in the model: the displacement the rows predict (eq. 25, recovered
+    from A and b) matches the actual one up to O(Δt³): halving Δt divides the gap by ~8. Without
+    the L̇e term the prediction is only first-order accurate in ë: the gap shrinks by ~4."""
+    with_Le = [displacement_gap(robot, moving_state, dt, True) for dt in (DT, DT / 2)]
+    without = [displacement_gap(robot, moving_state, dt, False) for dt in (DT, DT / 2)]
+    assert with_Le[0] < 1e-6
+    assert with_Le[0] / with_Le[1] > 6.5, with_Le
+    assert without[0] / without[1] < 5.0, without
+    assert without[0] > 5 * with_Le[0], (without, with_Le)
+
+
+def test_fov_rows_fixed_count_and_inactive_when_lost_or_behind(robot, moving_state):
+    q, _, _, _ = moving_state
+    state = RobotState(robot)
+    state.update(q, np.zeros(robot.nv))  # at rest: the row's bound is the avoidance function alone
+    fov = FieldOfView(CAMERA, robot.camera_frame_id, slice(0, robot.nv), 3, DT, 8.0, 30.0, 0.003, 1e-4)
+    x_hi = CAMERA.pixel_to_normalized(CAMERA.width - 2.0, 0)[0]  # 2 px from the right border
+    fov.set_points(np.array([x_hi, x_hi, 0.0]), np.zeros(3), np.array([1.0, -1.0, 1.0]),
+                   np.array([True, True, False]))
+    c = fov.constraint(state)
+    assert c.A.shape == (12, robot.nv) and fov.rows == 12
+    assert fov.active[0] and not fov.active[1:4].any()   # only point 0's x-upper row
+    assert not fov.active[4:].any()                      # point 1 behind the camera, point 2 lost
+    assert np.all(c.upper[4:] == INF)
+    assert c.upper[0] < 0  # past the safety bound: it must move back (a negative feature accel.)
+
+
+def test_occlusion_side_is_chosen_then_locked(robot, moving_state):
+    _, _, _, state = moving_state
+    T = state.placement(robot.camera_frame_id)
+    x_lo = CAMERA.pixel_to_normalized(0.0, 0)[0]
+    # A point just left of the image (outside by 10 px), near the vertical middle.
+    X = (x_lo - 10 / CAMERA.fx) * 2.0
+    P_world = to_world(T, [[X, 0.0, 2.0]])
+    occ = OcclusionAvoidance(CAMERA, robot.camera_frame_id, slice(0, robot.nv), P_world, DT, 8.0, 30.0, 0.003, 1e-4)
+    occ.constraint(state)
+    assert occ.side[0] == 0 and occ.active[0]            # held beyond the LEFT side, active (10 < 30 px)
+    # Move it to the top-left, farther beyond the top than the left: the side stays locked.
+    P_world2 = to_world(T, [[X, -0.9 * 2.0, 2.0]])
+    occ.points_world = P_world2
+    occ.constraint(state)
+    assert occ.side[0] == 0
+    # Far out of the interactive zone the row frees, and the side is chosen again.
+    occ.points_world = to_world(T, [[4 * X, -5.0, 2.0]])
+    occ.constraint(state)
+    assert not occ.active[0]
+    occ.constraint(state)
+    assert occ.side[0] == 2                              # now beyond the TOP
+
+
+def test_occluder_behind_camera_is_inactive(robot, moving_state):
+    _, _, _, state = moving_state
+    T = state.placement(robot.camera_frame_id)
+    occ = OcclusionAvoidance(CAMERA, robot.camera_frame_id, slice(0, robot.nv),
+                             to_world(T, [[0.0, 0.0, -1.0]]), DT, 8.0, 30.0, 0.003, 1e-4)
+    c = occ.constraint(state)
+    assert not occ.active[0] and c.upper[0] == INF
+
+
+def test_bad_margins_refused():
+    with pytest.raises(ValueError, match="interactive margin"):
+        FieldOfView(CAMERA, 0, slice(0, 3), 1, DT, 30.0, 8.0, 0.003, 1e-4)
