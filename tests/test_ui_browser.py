@@ -285,9 +285,8 @@ def test_ui_in_a_real_browser(browser_ui):
     direction = (tip - centre) / np.linalg.norm(tip - centre)
     page.mouse.move(*tip)
     page.mouse.down()
-    for k in range(1, 21):
-        page.mouse.move(*(tip + direction * 4 * k))
-        time.sleep(0.03)
+    for step_px in (6, 40, 80):  # few, large moves: a software-rendered page handles each slowly
+        page.mouse.move(*(tip + direction * step_px))
     page.mouse.up()
     t_drag = ui.snapshot().t
     moved = poll(lambda: ui.snapshot().target_m[2] - target_before[2] > 0.05 and ui.snapshot().target_m,
@@ -336,6 +335,7 @@ def test_ui_in_a_real_browser(browser_ui):
 
 def _send_garbage(ui) -> None:
     """Bytes that are no viser message, then well-formed updates with NaN / absurd values."""
+    import msgspec
     import viser
     from viser import _messages
     from websockets.sync.client import connect
@@ -349,5 +349,6 @@ def _send_garbage(ui) -> None:
             pass
     with connect(f"ws://127.0.0.1:{ui.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
         for handle, value in ((app.k_slider, float("nan")), (app.zeta_slider, -1e12), (app.gain_task, "nope")):
-            ws.send(_messages.GuiUpdateMessage(handle._impl.uuid, {"value": value}).serialize())
+            message = _messages.GuiUpdateMessage(handle._impl.uuid, {"value": value})
+            ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
         time.sleep(1.0)

@@ -7,7 +7,8 @@ replays it, state by state and interleaved in one process, through
 - OURS: :class:`vsdemo.controller.WholeBodyController` with the ``stand`` controller config plus a
   right-wrist SE3 task (:class:`BenchmarkSE3Task`, defined here, benchmark-only): model update
   (pinocchio + contact Jacobians) + QP assembly + DAQP solve (+ the torques), i.e. one
-  ``update_model`` + ``solve``;
+  ``update_model`` + ``solve``. Self-collision avoidance is switched off there (TSID has no such
+  constraint); ``ours_with_self_collision_ms`` is the same controller with it on (stand default);
 - TSID: ``InverseDynamicsFormulationAccForce`` with the same tasks: ``computeProblemData`` +
   ``SolverHQuadProgFast.solve`` (eiquadprog-fast, TSID's default) + accelerations and torques;
 - TSID with DAQP, when the tsid build has a DAQP solver (tsid 1.10.0 has none; see
@@ -20,6 +21,10 @@ the rotation, world-aligned like ours), posture (kp 10, w 0.1), right-wrist SE3 
 0.1 rad), both feet in rigid contact (6 acceleration rows each, J q̈ + J̇q̇ = −20 J q̇: TSID's
 Contact6d with Kp 0, Kd 20), friction μ 0.5, joint velocity bounds and torque limits as hard
 constraints. ``tsid_no_limits_ms`` is TSID without the two limit tasks (the bare task set).
+
+Timing: ``time.perf_counter`` around each call, single-threaded (:func:`single_threaded`: OpenMP
+and numpy's OpenBLAS at 1 thread; with 2 OpenMP threads TSID's Eigen products stall for ms on a
+loaded 2-core machine), 50 warm-up states not counted.
 
 Why the comparison is fair, and what differs:
 - Same robot model object (the reduced pinocchio model, fingers locked), same states, same tasks,
@@ -39,12 +44,14 @@ Why the comparison is fair, and what differs:
 - Drift of frame tasks: ours uses pinocchio's spatial acceleration (the derivative of the LOCAL
   twist), TSID the classical one; TSID has no q̈ regularizer (ours: 1e-4), its solver adds 1e-8
   to the Hessian's diagonal. So the solutions are close, not equal: ``qdd_diff_vs_tsid`` is the
-  largest |q̈_ours − q̈_tsid| per tick (about 4e-4 rad/s² on accelerations of ~1 rad/s² when
-  this was written), i.e. both sides solve the same problem.
+  largest |q̈_ours − q̈_tsid| per tick (median about 5e-4 rad/s² on accelerations of ~1 rad/s²
+  when this was written), i.e. both sides solve the same problem.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import sys
 import time
 from pathlib import Path
@@ -141,8 +148,11 @@ def wrist_goal(robot, q0: np.ndarray) -> pin.SE3:
     return pin.SE3(M.rotation @ pin.exp3(WRIST_GOAL_ROTATION_RAD), M.translation + WRIST_GOAL_OFFSET_M)
 
 
-def build_ours(robot, q0: np.ndarray, dt: float, goal: pin.SE3) -> WholeBodyController:
-    ctrl = WholeBodyController(robot, load_run_config("stand").controller, dt, q0)
+def build_ours(robot, q0: np.ndarray, dt: float, goal: pin.SE3, self_collision: bool = False) -> WholeBodyController:
+    """The ``stand`` controller plus the wrist SE3 task; self-collision avoidance off unless asked
+    (TSID has no such constraint: it is not part of the compared task set)."""
+    assignments = [] if self_collision else ["controller.self_collision.enabled=false"]
+    ctrl = WholeBodyController(robot, load_run_config("stand", assignments=assignments).controller, dt, q0)
     kd = 2.0 * np.sqrt(WRIST_KP)
     ctrl.tasks.append(
         BenchmarkSE3Task("right_wrist_se3", robot.frame_id(WRIST_FRAME), WRIST_KP, kd, WRIST_WEIGHT, ctrl.qdd_cols, goal)
@@ -246,6 +256,44 @@ class TsidController:
         return t1 - t0, t2 - t1, (qdd if ok and np.all(np.isfinite(qdd)) else None)
 
 
+@contextlib.contextmanager
+def single_threaded():
+    """One thread for OpenMP and for numpy's OpenBLAS while timing; yields what was changed.
+
+    A control tick runs on one core. TSID is compiled with -fopenmp (pinocchio's CMake package
+    requires OpenMP), so Eigen parallelizes its products inside TSID's solve over 2 OpenMP threads:
+    on this shared, loaded 2-core machine that made the TSID solve 40x slower in bursts (median
+    6.2 ms instead of 0.13 ms over 2000 ticks). numpy's OpenBLAS also threads our 62x62 products.
+    """
+    changed, restore = {}, []
+    try:
+        gomp = ctypes.CDLL("libgomp.so.1")  # the instance pinocchio already loaded
+        n = gomp.omp_get_max_threads()
+        gomp.omp_set_num_threads(1)
+        restore.append(lambda: gomp.omp_set_num_threads(n))
+        changed["openmp_threads"] = f"{n} -> 1"
+    except (OSError, AttributeError):
+        changed["openmp_threads"] = "libgomp not loaded"
+    libs = sorted((Path(np.__file__).resolve().parent.parent / "numpy.libs").glob("*openblas*.so*"))
+    changed["numpy_openblas_threads"] = "numpy's OpenBLAS not found"
+    for path in libs:
+        lib = ctypes.CDLL(str(path))
+        for get, put in (("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+                         ("openblas_get_num_threads64_", "openblas_set_num_threads64_"),
+                         ("openblas_get_num_threads", "openblas_set_num_threads")):
+            if hasattr(lib, get) and hasattr(lib, put):
+                n = getattr(lib, get)()
+                getattr(lib, put)(1)
+                restore.append(lambda f=getattr(lib, put), n=n: f(n))
+                changed["numpy_openblas_threads"] = f"{n} -> 1"
+                break
+    try:
+        yield changed
+    finally:
+        for undo in reversed(restore):
+            undo()
+
+
 def _tsid_version(tsid) -> str:
     """tsid has no __version__: read the stamp benchmarks/build_tsid.sh leaves in its prefix."""
     stamp = Path(tsid.__file__).resolve().parents[4] / ".built"  # <prefix>/lib/pythonX.Y/site-packages/tsid
@@ -261,46 +309,27 @@ def _stats_ms(seconds) -> dict:
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
 
 
-def compare_with_tsid(n_ticks: int = 2000) -> dict:
-    """Ours vs TSID per tick on the same recorded states (see the module docstring).
-
-    Returns {"ours_ms": {median, p99}, "tsid_ms": {...}, "ratio_vs_tsid": ours median / TSID
-    median, splits, TSID without limits, TSID+DAQP when built, problem sizes, failures, and the
-    largest |q̈_ours − q̈_tsid|}. Raises ImportError (one line) when tsid is not importable.
-    """
-    tsid = import_tsid()
-    t_record = time.perf_counter()
-    robot, q0, dt, states = record_push_states(n_ticks + WARMUP_TICKS)
-    t_record = time.perf_counter() - t_record
-    goal = wrist_goal(robot, q0)
-    ours = build_ours(robot, q0, dt, goal)
-    theirs = TsidController(tsid, ours, q0, dt, goal, limits=True)
-    bare = TsidController(tsid, ours, q0, dt, goal, limits=False)
-    runs = [(theirs, name) for name in theirs.solvers] + [(bare, "eiquadprog_fast")]
-    times = {"ours": [], "ours_model": [], "ours_assembly": [], "ours_solve": []}
-    for c, name in runs:
-        key = f"{'tsid' if c is theirs else 'tsid_no_limits'}_{name}"
-        times[key], times[key + "_data"], times[key + "_solve"] = [], [], []
-    failures = {"ours": 0, **{f"{'tsid' if c is theirs else 'tsid_no_limits'}_{n}": 0 for c, n in runs}}
-    qdd_diff = []
-
+def _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff) -> None:
+    """Each state through each of ours, then each TSID variant (interleaved: same machine noise)."""
     for i, (q, v) in enumerate(states):
         record = i >= WARMUP_TICKS
         t = i * dt
-        t0 = time.perf_counter()
-        ours.update_model(q, v, t)
-        command = ours.solve()
-        elapsed = time.perf_counter() - t0
-        timing = ours.stats.timings[-1]
-        if record:
-            times["ours"].append(elapsed)
-            times["ours_model"].append(timing.model_s)
-            times["ours_assembly"].append(timing.assembly_s)
-            times["ours_solve"].append(timing.solve_s)
-            failures["ours"] += not command.ok
-        for c, name in runs:
-            key = f"{'tsid' if c is theirs else 'tsid_no_limits'}_{name}"
-            data_s, solve_s, qdd = c.tick(name, t, q, v)
+        reference = None
+        for key, ctrl in ours_runs:
+            t0 = time.perf_counter()
+            ctrl.update_model(q, v, t)
+            command = ctrl.solve()
+            elapsed = time.perf_counter() - t0
+            reference = command if reference is None else reference
+            if record:
+                timing = ctrl.stats.timings[-1]
+                times[key].append(elapsed)
+                times[key + "_model"].append(timing.model_s)
+                times[key + "_assembly"].append(timing.assembly_s)
+                times[key + "_solve"].append(timing.solve_s)
+                failures[key] += not command.ok
+        for key, formulation, solver in tsid_runs:
+            data_s, solve_s, qdd = formulation.tick(solver, t, q, v)
             if not record:
                 continue
             if qdd is None:
@@ -309,23 +338,62 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
             times[key].append(data_s + solve_s)
             times[key + "_data"].append(data_s)
             times[key + "_solve"].append(solve_s)
-            if key == "tsid_eiquadprog_fast" and command.ok:
-                qdd_diff.append(float(np.max(np.abs(command.qdd - qdd))))
+            if key == "tsid" and reference.ok:
+                qdd_diff.append(float(np.max(np.abs(reference.qdd - qdd))))
 
+
+def compare_with_tsid(n_ticks: int = 2000) -> dict:
+    """Ours vs TSID per tick on the same recorded states (see the module docstring).
+
+    Returns {"ours_ms": {median, p99}, "tsid_ms": {...}, "ratio_vs_tsid": ours median / TSID
+    median, the splits, TSID without limits, TSID+DAQP when the build has it, ours with the
+    default stand config (self-collision on), problem sizes, failures, and |q̈_ours − q̈_tsid|}.
+    Raises ImportError (one line) when tsid is not importable.
+    """
+    tsid = import_tsid()
+    t_record = time.perf_counter()
+    robot, q0, dt, states = record_push_states(n_ticks + WARMUP_TICKS)
+    t_record = time.perf_counter() - t_record
+    goal = wrist_goal(robot, q0)
+    ours = build_ours(robot, q0, dt, goal)
+    ours_runs = [("ours", ours), ("ours_with_self_collision", build_ours(robot, q0, dt, goal, self_collision=True))]
+    theirs = TsidController(tsid, ours, q0, dt, goal, limits=True)
+    bare = TsidController(tsid, ours, q0, dt, goal, limits=False)
+    tsid_runs = [("tsid", theirs, "eiquadprog_fast")]
+    if "daqp" in theirs.solvers:
+        tsid_runs.append(("tsid_daqp", theirs, "daqp"))
+    tsid_runs.append(("tsid_no_limits", bare, "eiquadprog_fast"))
+    times: dict[str, list[float]] = {}
+    for key, _ in ours_runs:
+        for part in ("", "_model", "_assembly", "_solve"):
+            times[key + part] = []
+    for key, _, _ in tsid_runs:
+        for part in ("", "_data", "_solve"):
+            times[key + part] = []
+    failures = {key: 0 for key, *_ in ours_runs + tsid_runs}
+    qdd_diff: list[float] = []
+    with single_threaded() as threads:
+        _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff)
+
+    def split(key, parts):
+        return {name: _stats_ms(times[f"{key}_{part}"]) for name, part in parts}
+
+    ours_parts = (("model", "model"), ("assembly", "assembly"), ("solve", "solve"))
+    tsid_parts = (("computeProblemData", "data"), ("solve", "solve"))
     p = ours.layout.problem
     result = {
         "ticks": n_ticks,
-        "states": "push run (60 N on the torso at t = 2 s), recorded once, replayed to both",
+        "states": "push run (60 N on the torso at t = 2 s), recorded once, replayed to all",
         "ours_ms": _stats_ms(times["ours"]),
-        "ours_split_ms": {k: _stats_ms(times[f"ours_{k}"]) for k in ("model", "assembly", "solve")},
-        "tsid_ms": _stats_ms(times["tsid_eiquadprog_fast"]),
-        "tsid_split_ms": {
-            "computeProblemData": _stats_ms(times["tsid_eiquadprog_fast_data"]),
-            "solve": _stats_ms(times["tsid_eiquadprog_fast_solve"]),
-        },
-        "tsid_no_limits_ms": _stats_ms(times["tsid_no_limits_eiquadprog_fast"]),
+        "ours_split_ms": split("ours", ours_parts),
+        "tsid_ms": _stats_ms(times["tsid"]),
+        "tsid_split_ms": split("tsid", tsid_parts),
         "tsid_daqp_ms": _stats_ms(times["tsid_daqp"]) if "tsid_daqp" in times else None,
         "tsid_daqp": theirs.daqp_note,
+        "tsid_no_limits_ms": _stats_ms(times["tsid_no_limits"]),
+        "ours_with_self_collision_ms": _stats_ms(times["ours_with_self_collision"]),
+        "ours_with_self_collision_split_ms": split("ours_with_self_collision", ours_parts),
+        "threads": threads,
         "failures": failures,
         "qdd_diff_vs_tsid": {
             "median": float(np.median(qdd_diff)) if qdd_diff else None,

@@ -1,0 +1,160 @@
+"""Headless recorded runs: every output, determinism, nothing lost on SIGKILL or Ctrl-C,
+repeatability from the saved config, report and compare."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import run_scenario
+from vsdemo.config import available_scenarios, load_run_config
+from vsdemo.headless import TIMING_FIELDS, run_headless
+from vsdemo.logger import read_log
+
+APP = Path(__file__).resolve().parent.parent / "app.py"
+LIGHT = ["--set", "camera.width_px=160", "--set", "camera.height_px=120"]
+FIGURES = {
+    "stand": ["balance.png"],
+    "push": ["balance.png"],
+    "gaze": ["balance.png", "fig2_image_error.png"],
+    "gaze_occlusion": ["balance.png", "fig2_image_error.png"],
+    "fov": ["balance.png", "fig2_image_error.png"],
+    "hand_pbvs_model_error": ["balance.png", "fig4_pose_error.png"],
+    "self_collision": ["balance.png", "fig4_pose_error.png"],
+}
+TIMING_COLUMNS = ("tick_ms", "qp.solve_ms")
+
+
+def app(*args, **kw):
+    return subprocess.run([sys.executable, str(APP), *args], capture_output=True, text=True, timeout=600, **kw)
+
+
+def test_every_scenario_has_figures_listed():
+    assert set(FIGURES) == set(available_scenarios())
+
+
+@pytest.mark.parametrize("scenario", sorted(FIGURES))
+def test_each_scenario_produces_every_output(tmp_path, scenario):
+    out = tmp_path / scenario
+    r = app("--headless", "--scenario", scenario, "--duration", "0.6", "--out", str(out), "--quiet", *LIGHT)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] and not s["fell"] and s["sim_time_s"] == pytest.approx(0.6)
+    assert load_run_config(config_file=out / "config.yaml").scenario == scenario
+    log = read_log(out / "log")
+    assert len(log["t"]) == 120 and {"q", "com_true_m", "forces_N", "qp.ok"} <= set(log)
+    for figure in FIGURES[scenario]:
+        assert (out / figure).stat().st_size > 10_000, figure
+
+
+@pytest.mark.parametrize("scenario,duration,command", [
+    ("stand", 10.0, "torque"), ("gaze", 10.0, "torque"), ("hand_pbvs_model_error", 16.0, "position"),
+])
+def test_full_runs_pass_their_own_success_criteria(scenario, duration, command):
+    # Same arguments as the closed-loop tests: the run is shared, not repeated.
+    extra = ("camera.width_px=160", "camera.height_px=120", "gaze.use_Le_dot=true") if scenario == "gaze" else ()
+    s = run_scenario(scenario, command, duration, *extra)
+    assert s["success"]["passed"], s["success"]["failures"]
+
+
+def test_video_outputs(tmp_path):
+    out = tmp_path / "v"
+    r = app("--headless", "--scenario", "gaze", "--duration", "1.0", "--out", str(out), "--quiet", "--video", *LIGHT)
+    assert r.returncode == 0, r.stderr
+    import imageio_ffmpeg
+
+    for name, frames in (("camera.mp4", 30), ("external.mp4", 30)):
+        info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(out / name)], capture_output=True, text=True).stderr
+        assert "h264" in info, info
+        n = imageio_ffmpeg.count_frames_and_secs(str(out / name))[0]
+        assert abs(n - frames) <= 1, (name, n)                # real-time speed: 1 s of sim = 1 s of video
+    assert (out / "preview.gif").stat().st_size > 10_000
+
+
+def deterministic_log(tmp_path, name, seed):
+    cfg = load_run_config("gaze", assignments=["duration_s=1.5", f"seed={seed}", "camera.width_px=160",
+                                               "camera.height_px=120", "vision.pixel_noise_std_px=0.3"])
+    out = tmp_path / name
+    out.mkdir()
+    summary = run_headless(cfg, out, show_progress=False)
+    return read_log(out / "log"), summary
+
+
+def test_same_seed_same_log_bitwise(tmp_path):
+    a, sa = deterministic_log(tmp_path, "a", 7)
+    b, sb = deterministic_log(tmp_path, "b", 7)
+    c, _ = deterministic_log(tmp_path, "c", 8)
+    assert set(a) == set(b)
+    for k in a:
+        if k not in TIMING_COLUMNS:
+            assert np.array_equal(a[k], b[k], equal_nan=True), k
+    assert not np.array_equal(a["features.target.px"], c["features.target.px"], equal_nan=True)  # seed matters
+    strip = lambda s: {k: v for k, v in s.items() if k not in TIMING_FIELDS}
+    assert strip(sa) == strip(sb)
+
+
+def test_rerun_from_saved_config_reproduces_the_summary(tmp_path):
+    first = tmp_path / "first"
+    assert app("--headless", "--scenario", "push", "--duration", "2.5", "--out", str(first), "--quiet").returncode == 0
+    again = tmp_path / "again"
+    r = app("--headless", "--config", str(first / "config.yaml"), "--out", str(again), "--quiet")
+    assert r.returncode == 0, r.stderr
+    strip = lambda d: {k: v for k, v in json.loads((d / "summary.json").read_text()).items() if k not in TIMING_FIELDS}
+    assert strip(first) == strip(again)
+    # compare prints the differences: here only timing fields differ
+    r = app("compare", str(first), str(again))
+    assert r.returncode == 0 and "realtime_factor" in r.stdout and "max_foot_slip_m" not in r.stdout
+    # report regenerates the summary and figures from the log alone
+    (first / "balance.png").unlink()
+    before = json.loads((first / "summary.json").read_text())
+    r = app("report", str(first))
+    assert r.returncode == 0, r.stderr
+    after = json.loads((first / "summary.json").read_text())
+    assert (first / "balance.png").is_file()
+    for key in ("max_foot_slip_m", "min_support_margin_m", "max_com_error_m", "qp_failures", "fell"):
+        assert after[key] == pytest.approx(before[key]), key
+
+
+def start_run(out: Path, duration: float) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(APP), "--headless", "--scenario", "stand", "--duration",
+                             str(duration), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_chunks(out: Path, n: int, proc: subprocess.Popen, timeout_s: float = 120.0) -> None:
+    deadline = time.time() + timeout_s
+    while not (out / "log" / f"chunk_{n - 1:06d}.npz").exists():
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.time() < deadline, "no log chunk appeared"
+        time.sleep(0.02)
+
+
+def test_sigkill_leaves_a_readable_log(tmp_path):
+    out = tmp_path / "killed"
+    proc = start_run(out, 60.0)
+    wait_for_chunks(out, 3, proc)          # chunk 2 is written when sim time reaches 3 s
+    proc.kill()
+    proc.wait()
+    log = read_log(out / "log")            # every chunk complete, no half file under a final name
+    assert log["t"][-1] >= 3.0 - 1.0 - 0.01
+    assert np.all(np.diff(log["t"]) > 0)
+    assert not (out / "summary.json").exists() or json.loads((out / "summary.json").read_text())
+
+
+def test_sigint_finishes_summary_and_figures(tmp_path):
+    out = tmp_path / "interrupted"
+    proc = start_run(out, 60.0)
+    wait_for_chunks(out, 2, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err, err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False and s["stopped_reason"] == "interrupted"
+    assert 2.0 <= s["sim_time_s"] < 60.0
+    assert (out / "balance.png").is_file()
+    assert len(read_log(out / "log")["t"]) == round(s["sim_time_s"] / 0.005)
