@@ -145,8 +145,19 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
             write_json_atomic(Path(out_dir) / "summary.json", summary)
             if log:
                 scenario_class(cfg).plots(log, cfg, out_dir)
+            if loop.perception is not None and loop.perception.last_image is not None:
+                _save_camera_frame(loop, Path(out_dir) / "camera_frame.png")
         loop.close()
     return summary
+
+
+def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:
+    """The last camera frame with its overlays (target, desired point, bounds, occluder points)."""
+    from PIL import Image
+
+    from .filming import camera_overlay
+
+    Image.fromarray(camera_overlay(loop, loop.perception.last_image.rgb)).save(path)
 
 
 def report(run_dir: Path) -> dict:

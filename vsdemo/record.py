@@ -21,7 +21,8 @@
 
 Other outputs in the folder: ``config.yaml`` (the full resolved config), ``log/`` (the time series,
 chunked NPZ: vsdemo/logger.py documents the columns), the figures (``fig2_image_error.png``,
-``fig4_pose_error.png``, ``balance.png``, by scenario) and, with ``--video``, ``camera.mp4``
+``fig4_pose_error.png``, ``balance.png``, by scenario), ``camera_frame.png`` (the last camera
+frame with its overlays) and, with ``--video``, ``camera.mp4``
 (the robot's camera with overlays), ``external.mp4`` (a fixed external view) and ``preview.gif``.
 Every path is written inside the chosen output folder; ``summary.json`` is written atomically
 (temp file + rename) so a reader never sees half of it.
