@@ -58,19 +58,37 @@ class LinkPoseEstimate:
     controller's model (encoders + base estimate; the head chain). Between frames (hold
     ``predict``) the link's motion since the frame is taken from the model:
     ᵂT_p(t) = ᵂT_p(frame) · ᵂT_p,model(frame)⁻¹ · ᵂT_p,model(t).
+    Outliers: a 4-point PnP occasionally returns a pose far from the prediction (a dot partly
+    hidden by the hand biases its centre); a measurement more than ``gate_m`` / ``gate_rad``
+    from the prediction is rejected, unless ``reacquire_after`` frames in a row disagree (then
+    the prediction, not the camera, is taken to be wrong).
     """
 
-    def __init__(self, hold: str):
+    def __init__(self, hold: str, gate_m: float = 0.03, gate_rad: float = 0.15, reacquire_after: int = 3):
         self.hold = hold
+        self.gate_m, self.gate_rad, self.reacquire_after = gate_m, gate_rad, reacquire_after
         self.visible = False
+        self.rejected = 0          # outliers rejected so far
+        self._disagreeing = 0      # consecutive rejections
         self.T_world_link: pin.SE3 | None = None
         self._T_world_link_model_at_frame: pin.SE3 | None = None
 
     def correct(self, pose: MarkerPose, T_world_camera_model: pin.SE3, T_world_link_model: pin.SE3) -> None:
         self.visible = pose.detected
-        if pose.detected:
-            self.T_world_link = T_world_camera_model * pose.T_camera_link
-            self._T_world_link_model_at_frame = T_world_link_model
+        if not pose.detected:
+            return
+        measured = T_world_camera_model * pose.T_camera_link
+        predicted = self.current(T_world_link_model)
+        if predicted is not None and self._disagreeing < self.reacquire_after:
+            delta = predicted.actInv(measured)
+            if np.linalg.norm(delta.translation) > self.gate_m or np.linalg.norm(pin.log3(delta.rotation)) > self.gate_rad:
+                self._disagreeing += 1
+                self.rejected += 1
+                self.visible = False
+                return
+        self._disagreeing = 0
+        self.T_world_link = measured
+        self._T_world_link_model_at_frame = T_world_link_model
 
     def current(self, T_world_link_model: pin.SE3) -> pin.SE3 | None:
         if self.T_world_link is None:

@@ -85,7 +85,7 @@ class Scenario:
             failures.append(f"fell: {summary['fall_reason']}")
         if summary["qp_failures"]:
             failures.append(f"{summary['qp_failures']} QP failures")
-        if not self.loop.cfg.push.enabled:
+        if self.loop.cfg.scenario == "stand":  # the standing criteria; other scenarios move on purpose
             margin = summary["min_support_margin_m"]
             if margin is None or margin < self.min_support_margin_m:
                 failures.append(f"CoM support margin {margin} m < {self.min_support_margin_m} m")
@@ -217,6 +217,21 @@ class VisibilityScenario(GazeScenario):
             constraints["occlusion"] = c
         out["constraints"] = constraints
         return out
+
+    def success_failures(self, summary: dict) -> list[str]:
+        """Balance, then the visibility criteria: no enabled bound crossed (true projection), the
+        target never covered by the wall after the first convergence, the gaze settled."""
+        failures = Scenario.success_failures(self, summary)
+        for name, c in summary["constraints"].items():
+            if c["enabled"] and c["max_violation_px"] > 0:
+                failures.append(f"{name}: a feature went {c['max_violation_px']:.1f} px past its bound")
+        occlusion = summary["constraints"].get("occlusion")
+        if occlusion and occlusion["enabled"] and occlusion["occluded_frames_after_first_convergence"]:
+            failures.append(f"occlusion: target covered in {occlusion['occluded_frames_after_first_convergence']} frames")
+        settle = summary["tasks"]["gaze"]["error_range_last_2s"]
+        if occlusion and not settle < 0.01:  # (in fov the gaze is meant to be held back)
+            failures.append(f"gaze did not settle: error range {settle} over the last 2 s")
+        return failures
 
     @staticmethod
     def _constraint_metrics(log: dict, name: str, enabled: bool, violation_px, margin_px) -> dict:
