@@ -18,17 +18,27 @@ SCENARIOS = {
     "push": ["balance.png"],
     "self_collision": ["fig4_pose_error.png"],
 }
+# name: (scenario, extra arguments, files to keep): the comparisons quoted in the README.
+VARIANTS = {
+    "gaze_no_Le_dot": ("gaze", ["--set", "gaze.use_Le_dot=false"], []),
+    "gaze_occlusion_off": ("gaze_occlusion", ["--set", "occlusion.enabled=false"], ["camera_frame.png"]),
+    "gaze_occlusion_no_wall": ("gaze_occlusion", ["--set", "wall.enabled=false", "--set", "occlusion.enabled=false"], []),
+    "gaze_occlusion_20_points": ("gaze_occlusion", ["--set", "wall.edge_points=20"], ["camera_frame.png"]),
+    "fov_off": ("fov", ["--set", "fov.enabled=false"], ["camera_frame.png"]),
+}
 
 
 def main(names: list[str]) -> int:
     OUT.mkdir(parents=True, exist_ok=True)
-    for name in names or SCENARIOS:
+    runs = {name: (name, [], files) for name, files in SCENARIOS.items()} | VARIANTS
+    for name in names or runs:
+        scenario, extra, files = runs[name]
         with tempfile.TemporaryDirectory() as tmp:
             run = Path(tmp) / name
-            video = ["--video"] if any(f.endswith(".gif") for f in SCENARIOS[name]) else []
-            subprocess.run([sys.executable, str(ROOT / "app.py"), "--headless", "--scenario", name,
-                            "--out", str(run), "--quiet", *video], check=True)
-            for figure in SCENARIOS[name]:
+            video = ["--video"] if any(f.endswith(".gif") for f in files) else []
+            subprocess.run([sys.executable, str(ROOT / "app.py"), "--headless", "--scenario", scenario,
+                            "--out", str(run), "--quiet", *video, *extra], check=True)
+            for figure in files:
                 shutil.copy(run / figure, OUT / f"{name}_{figure}")
                 print(OUT / f"{name}_{figure}")
             shutil.copy(run / "summary.json", OUT / f"{name}_summary.json")

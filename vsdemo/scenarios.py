@@ -179,6 +179,9 @@ class VisibilityScenario(GazeScenario):
             uv = cam.project(points_in_camera(T, loop.wall_points_world))  # NaN behind the camera
             row["truth.occlusion.inside_px"] = np.nan_to_num(inside_image_px(uv, cam.width, cam.height), nan=-1e9)
             row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered(T))
+            # Wall pixels in this frame (segmentation): the sliver between sampled edge points.
+            seg = loop.perception.last_image.segmentation
+            row["truth.occlusion.wall_pixels"] = int(np.count_nonzero(seg == loop.wall_body)) if loop.camera_frame_this_tick else 0
         for name in ("fov", "occlusion"):
             c = getattr(loop, name)
             slack = loop.slack(c) if c is not None else np.zeros(0)
@@ -214,6 +217,8 @@ class VisibilityScenario(GazeScenario):
             c["occluded_frames_after_first_convergence"] = (
                 int(covered[log["t"] >= first].sum()) if first is not None else None
             )
+            wall = log["truth.occlusion.wall_pixels"]
+            c["max_wall_pixels_after_first_convergence"] = int(wall[log["t"] >= first].max()) if first is not None else None
             constraints["occlusion"] = c
         out["constraints"] = constraints
         return out
