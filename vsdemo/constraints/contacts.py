@@ -12,7 +12,7 @@ import numpy as np
 
 from ..qp import INF, Bounds, Constraint
 from ..robot import Robot
-from ..state import LOCAL, RobotState
+from ..state import LOCAL, WORLD_ALIGNED, RobotState
 
 
 class ContactSet:
@@ -27,11 +27,18 @@ class ContactSet:
         self.Jc = np.zeros((3 * self.n_points, robot.nv))  # rows: point-major, xyz
 
     def update(self, state: RobotState) -> None:
+        """Jc rows of the 4 corners of each foot from ONE frame Jacobian per foot: the velocity of
+        a point at r = R p from the frame origin is v_o + ω × r, i.e. J_p = J_v − [r]× J_ω."""
         for k, foot in enumerate(self.feet):
             c = self.points[foot]
-            for i, corner in enumerate(c.corners_in_frame):
-                row = 3 * (4 * k + i)
-                self.Jc[row:row + 3] = state.point_jacobian_world(c.frame_id, corner)
+            J = state.jacobian(c.frame_id, WORLD_ALIGNED)
+            r = c.corners_in_frame @ state.placement(c.frame_id).rotation.T  # (4, 3), world axes
+            Jw = J[3:]
+            rx, ry, rz = r[:, 0, None], r[:, 1, None], r[:, 2, None]
+            rows = self.Jc[12 * k:12 * k + 12].reshape(4, 3, -1)
+            rows[:, 0] = J[0] - (ry * Jw[2] - rz * Jw[1])
+            rows[:, 1] = J[1] - (rz * Jw[0] - rx * Jw[2])
+            rows[:, 2] = J[2] - (rx * Jw[1] - ry * Jw[0])
 
     def loaded_points(self) -> np.ndarray:
         """(n_points,) bool: which points may carry force."""
