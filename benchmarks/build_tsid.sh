@@ -4,28 +4,35 @@
 #
 #   bash benchmarks/build_tsid.sh          # idempotent: a no-op once built for this pinocchio
 #   TSID_FORCE=1 bash benchmarks/build_tsid.sh   # rebuild from scratch
+#   TSID_KEEP_BUILD=1 ...                        # keep sources, build tree and build deps
+#   TSID_JOBS=1 ...                              # fewer parallel compile jobs (default 2)
 #
-# Why not `pip install tsid`: the PyPI wheel of tsid 1.10.0 crashes (MemoryError / double free)
-# with PyPI's pinocchio 4.x: it was built against other pinocchio/eigenpy/boost binaries (C++ ABI
-# mismatch). Built from source against the pinocchio that is installed, it works.
+# Why not `pip install tsid`: the PyPI wheel of tsid 1.10.0 was seen to crash (MemoryError /
+# double free) with PyPI's pinocchio 4.x (C++ ABI mismatch between the binaries it was built
+# against and the installed ones). Built from source against the installed pinocchio, it works.
 #
-# Everything goes under <repo>/build/ (git-ignored by `build/`), nothing into site-packages:
-#   build/tsid-src/       the unpacked source package (tsid-1.10.0.tar.gz from PyPI, via pip)
-#   build/tsid-deps/      build-only cmeel wheels (Eigen headers, jrl-cmakemodules, urdfdom
-#                         headers) and eiquadprog (TSID's QP solver library, also needed at run time)
-#   build/tsid-cmake/     the CMake build tree
-#   build/tsid-prefix/    the install prefix: lib/libtsid.so, lib/python3.X/site-packages/tsid
+# Everything goes under <repo>/build/ (to be git-ignored: `build/`), nothing into site-packages:
+#   build/tsid-sdist/     tsid-1.10.0.tar.gz, from PyPI via pip             } removed after a
+#   build/tsid-src/       its unpacked sources                              } successful build
+#   build/tsid-deps/      build-only cmeel wheels (Eigen headers,           } (~120 MB) unless
+#                         jrl-cmakemodules, urdfdom headers) + eiquadprog   } TSID_KEEP_BUILD=1
+#   build/tsid-cmake/     the CMake build tree                              }
+#   build/tsid-prefix/    what stays (~5 MB): lib/libtsid.so, lib/libeiquadprog.so (TSID's QP
+#                         solver, copied from the eiquadprog wheel), lib/python3.X/site-packages/tsid
+#   build/tsid-*.log      configure / build / install logs
+# Build time on the project's shared 2-core machine, nice 19, 2 jobs: ~10 min.
 #
 # Network: PyPI only, through pip (the source package and four wheels, versions pinned below).
 # Machine etiquette: everything heavy runs under `nice -n 19`, at most TSID_JOBS (default 2) jobs.
 #
-# DAQP: TSID 1.10.0 has NO DAQP backend (solvers: eiquadprog, eiquadprog-fast, eiquadprog-rt,
-# and optionally proxqp / osqp / qpmad). DAQP support (SolverHQPDAQP, TSID_WITH_DAQP) was merged
-# upstream after 1.10.0 (stack-of-tasks/tsid PR #326, July 2026) and is in no PyPI release yet; it
-# also needs DAQP's C library with its CMake package, which the PyPI `daqp` wheel does not ship
-# (it holds only the Python extension). Building it = a TSID release > 1.10.0 (or its devel
-# sources) + DAQP built from source (its C sources are in the PyPI `daqp` sdist), then configure
-# TSID with DAQP found (see that release's CMakeLists for the option name).
+# DAQP: TSID 1.10.0 has NO DAQP backend (its solvers: eiquadprog, eiquadprog-fast, eiquadprog-rt,
+# optionally proxqp / osqp / qpmad). DAQP support (SolverHQPDAQP, TSID_WITH_DAQP) was merged
+# upstream after 1.10.0 (stack-of-tasks/tsid PR #326, July 2026), in no release up to 1.10.0, the
+# newest on PyPI when this was written. It also needs DAQP's C library and CMake package, which
+# the PyPI `daqp` wheel does not ship (only the Python extension). So: a TSID release > 1.10.0
+# (or its devel sources, not on PyPI) + DAQP's C library built from its sources, then configure
+# TSID with DAQP found (option name in that release's CMakeLists). vsdemo/bench_tsid.py times a
+# tsid.Solver*DAQP* class automatically if the build has one.
 set -euo pipefail
 
 TSID_VERSION=1.10.0
@@ -71,12 +78,13 @@ print_env() {
     echo
     echo "TSID $TSID_VERSION is in $PREFIX. To import it:"
     echo "  export PYTHONPATH=\"$PYLIB\${PYTHONPATH:+:\$PYTHONPATH}\""
-    echo "  export LD_LIBRARY_PATH=\"$PREFIX/lib:$DEPS_PREFIX/lib:$CMEEL_PREFIX/lib\${LD_LIBRARY_PATH:+:\$LD_LIBRARY_PATH}\""
+    echo "  export LD_LIBRARY_PATH=\"$PREFIX/lib:$CMEEL_PREFIX/lib\${LD_LIBRARY_PATH:+:\$LD_LIBRARY_PATH}\""
     echo "(the libraries also carry these paths as RUNPATH, so PYTHONPATH alone is enough;"
     echo " vsdemo/bench_tsid.py finds $PYLIB by itself)"
 }
 check_import() {
-    PYTHONPATH="$PYLIB${PYTHONPATH:+:$PYTHONPATH}" "$PY" -c \
+    # (TSID's bindings register one converter twice: a harmless RuntimeWarning, silenced here)
+    PYTHONPATH="$PYLIB${PYTHONPATH:+:$PYTHONPATH}" "$PY" -W "ignore:to-Python converter:RuntimeWarning" -c \
         'import tsid, pinocchio; assert hasattr(tsid, "InverseDynamicsFormulationAccForce"); print("import tsid: ok,", tsid.__file__)'
 }
 
@@ -167,14 +175,19 @@ say "configuring (Release, Python bindings on, tests off) against pinocchio $PIN
     >"$BUILD/tsid-configure.log" 2>&1 \
     || { tail -n 40 "$BUILD/tsid-configure.log" >&2; die "CMake configure failed (full log: $BUILD/tsid-configure.log)"; }
 
-say "building with $JOBS jobs under nice (log: $BUILD/tsid-build.log); expect 15-30 min on 2 cores"
+say "building with $JOBS jobs under nice (log: $BUILD/tsid-build.log); expect ~10-11 min on 2 shared cores"
 "${NICE[@]}" cmake --build "$CMAKE_BUILD" --parallel "$JOBS" >"$BUILD/tsid-build.log" 2>&1 \
     || { grep -n -m 20 -E "error|Error" "$BUILD/tsid-build.log" >&2 || true; die "build failed (full log: $BUILD/tsid-build.log)"; }
 "${NICE[@]}" cmake --install "$CMAKE_BUILD" >"$BUILD/tsid-install.log" 2>&1 \
     || { tail -n 20 "$BUILD/tsid-install.log" >&2; die "install failed (log: $BUILD/tsid-install.log)"; }
 
 [ -f "$PYLIB/tsid/__init__.py" ] || die "installed, but no $PYLIB/tsid/__init__.py (look in $PREFIX)"
-check_import || die "built and installed, but 'import tsid' fails (see the error above)"
+# libtsid's RUNPATH starts with $ORIGIN: eiquadprog next to it, so build/tsid-deps can go.
+cp -a "$DEPS_PREFIX"/lib/libeiquadprog.so* "$PREFIX/lib/" || die "cannot copy libeiquadprog.so into $PREFIX/lib"
+if [ "${TSID_KEEP_BUILD:-0}" != "1" ]; then
+    rm -rf "$SRC" "$CMAKE_BUILD" "$DEPS" "$SDIST_DIR"
+fi
+check_import || die "built and installed, but 'import tsid' fails (see the error above; TSID_FORCE=1 TSID_KEEP_BUILD=1 to rebuild and keep everything)"
 echo "$KEY" >"$STAMP"
 say "done in $((SECONDS - T0)) s"
 print_env

@@ -54,6 +54,7 @@ import contextlib
 import ctypes
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -78,21 +79,24 @@ WARMUP_TICKS = 50
 
 def import_tsid():
     """``import tsid``, also from this repo's ``build/tsid-prefix`` (see benchmarks/build_tsid.sh)."""
-    try:
-        import tsid
+    with warnings.catch_warnings():
+        # TSID's bindings register one converter twice: a harmless RuntimeWarning at import.
+        warnings.filterwarnings("ignore", message="to-Python converter", category=RuntimeWarning)
+        try:
+            import tsid
+            return tsid
+        except ImportError:
+            pass
+        site = (Path(__file__).resolve().parents[1] / "build" / "tsid-prefix" / "lib"
+                / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages")
+        if not (site / "tsid" / "__init__.py").is_file():
+            raise ImportError(BUILD_HINT)
+        sys.path.insert(0, str(site))
+        try:
+            import tsid
+        except ImportError as exc:
+            raise ImportError(f"{BUILD_HINT} ({exc})") from None
         return tsid
-    except ImportError:
-        pass
-    site = (Path(__file__).resolve().parents[1] / "build" / "tsid-prefix" / "lib"
-            / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages")
-    if not (site / "tsid" / "__init__.py").is_file():
-        raise ImportError(BUILD_HINT)
-    sys.path.insert(0, str(site))
-    try:
-        import tsid
-    except ImportError as exc:
-        raise ImportError(f"{BUILD_HINT} ({exc})") from None
-    return tsid
 
 
 class BenchmarkSE3Task(Task):
