@@ -6,7 +6,9 @@ Sections (all in one process and one run, so ratios compare like with like):
 - solvers:  DAQP vs OSQP on the same recorded states of a ``push`` run: solve time median/p99,
             distance of q̈ to the exact (DAQP) optimum, failures;
 - balance:  both command interfaces: CoM error and foot slip standing, and the largest push
-            (sideways and forward, 0.2 s on the torso) survived.
+            (sideways and forward, 0.2 s on the torso) survived;
+- tsid:     our tick and TSID 1.10's on the same states and task set (needs
+            benchmarks/build_tsid.sh; skipped with a one-line reason otherwise).
 """
 
 from __future__ import annotations
@@ -134,7 +136,7 @@ def bench_balance(forces_N: list[float]) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vsdemo.bench", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="shorter runs (a smoke check of the bench itself)")
-    p.add_argument("--sections", default="tick,solvers,balance", help="comma-separated sections to run")
+    p.add_argument("--sections", default="tick,solvers,balance,tsid", help="comma-separated sections to run")
     p.add_argument("--json", help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
@@ -165,6 +167,26 @@ def main(argv=None) -> int:
                   f"{e['stand_max_foot_slip_m'] * 1e3:.2f} mm, RTF {e['realtime_factor']:.2f}; "
                   f"largest push survived: sideways {e['largest_push_survived_sideways_N']:.0f} N, "
                   f"forward {e['largest_push_survived_forward_N']:.0f} N")
+    if "tsid" in sections:
+        from .bench_tsid import compare_with_tsid
+
+        try:
+            report["tsid"] = compare_with_tsid(300 if quick else 2000)
+        except ImportError as exc:  # TSID is a benchmark-only dependency
+            report["tsid"] = {"skipped": str(exc)}
+            print(f"ours vs TSID        skipped: {exc}")
+        else:
+            r = report["tsid"]
+            print(f"ours vs TSID        {r['ticks']} ticks, same states and tasks: "
+                  f"ratio ours/TSID (medians) {r['ratio_vs_tsid']:.2f}")
+            rows = (("ours (DAQP)", "ours_ms"), ("TSID (eiquadprog)", "tsid_ms"),
+                    ("TSID, no limits", "tsid_no_limits_ms"), ("TSID (DAQP)", "tsid_daqp_ms"))
+            for label, key in rows:
+                if r.get(key):
+                    print(f"  {label:<17} median {r[key]['median']:.3f} ms   p99 {r[key]['p99']:.3f} ms")
+            if not r.get("tsid_daqp_ms"):
+                print(f"  TSID (DAQP)       {r['tsid_daqp']}")
+    report["ratio_vs_tsid"] = report.get("tsid", {}).get("ratio_vs_tsid")
     report["tick_ms"] = report.get("tick", {}).get("tick_ms")
     report["realtime_factor"] = report.get("tick", {}).get("realtime_factor")
     if args.json:

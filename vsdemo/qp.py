@@ -48,6 +48,7 @@ class Constraint:
     cols: slice
     equality: bool = False
     slack_cols: slice | None = None
+    constant: bool = False  # the same A and bounds every tick: written into the QP once
 
 
 @dataclass
@@ -97,6 +98,7 @@ class QPLayout:
             self.slices[name] = slice(start, start + count)
             start += count
         self.m = start
+        self._written_constant: set[str] = set()
         self.problem = QPProblem(
             H=np.zeros((n, n)), g=np.zeros(n), lb=np.full(n, -INF), ub=np.full(n, INF),
             A=np.zeros((self.m, n)), l=np.full(self.m, -INF), u=np.full(self.m, INF),
@@ -119,6 +121,8 @@ class QPLayout:
             np.maximum(p.lb[b.cols], b.lower, out=p.lb[b.cols])
             np.minimum(p.ub[b.cols], b.upper, out=p.ub[b.cols])
         for c in constraints:
+            if c.constant and c.name in self._written_constant:
+                continue
             rows = self.slices[c.name]
             if c.A.shape[0] != rows.stop - rows.start:
                 raise ValueError(f"constraint {c.name}: {c.A.shape[0]} rows, layout has {rows.stop - rows.start}")
@@ -129,6 +133,8 @@ class QPLayout:
             p.l[rows] = np.clip(c.lower, -INF, INF)
             p.u[rows] = np.clip(c.upper, -INF, INF)
             p.is_equality[rows] = c.equality
+            if c.constant:
+                self._written_constant.add(c.name)
         return p
 
 

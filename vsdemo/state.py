@@ -30,6 +30,7 @@ class RobotState:
         self.v = np.zeros(nv)
         self._zero = np.zeros(nv)
         self.M = np.zeros((nv, nv))
+        self._lower = np.tril_indices(nv, -1)
         self.h = np.zeros(nv)
         self.com = np.zeros(3)
         self.com_velocity = np.zeros(3)
@@ -46,8 +47,8 @@ class RobotState:
         pin.updateFramePlacements(model, data)
         pin.computeJointJacobians(model, data, q)
         pin.crba(model, data, q)
-        M = data.M
-        self.M[:] = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle only
+        self.M[:] = data.M
+        self.M[self._lower] = self.M.T[self._lower]  # crba fills the upper triangle only
         self.h[:] = pin.nonLinearEffects(model, data, q, v)
         # CoM with v and qdd = 0: position, velocity and drift acceleration.
         pin.centerOfMass(model, data, q, v, self._zero, False)

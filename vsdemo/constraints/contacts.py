@@ -96,16 +96,23 @@ class FrictionCones:
         self._hi = np.zeros(self.rows)
         self._f_lo = np.full(3 * n, -INF)
         self._f_hi = np.full(3 * n, INF)
+        self._bounds_key: tuple | None = None
+        self._bounds: Bounds | None = None
 
     def constraint(self, state: RobotState) -> Constraint:
-        return Constraint(self.name, self._A, self._lo, self._hi, self.contacts.force_cols)
+        return Constraint(self.name, self._A, self._lo, self._hi, self.contacts.force_cols, constant=True)
 
     def bounds(self) -> Bounds:
         loaded = self.contacts.loaded_points()
+        key = tuple(loaded)
+        if key == self._bounds_key:  # unchanged while the contacts are
+            return self._bounds
+        self._bounds_key = key
         lo, hi = self._f_lo, self._f_hi
         lo[:], hi[:] = -INF, INF
         lo[2::3] = np.where(loaded, self.min_normal_force_N, 0.0)  # unilateral, fz ≥ f_min
         for axis in range(3):
             hi[axis::3] = np.where(loaded, INF, 0.0)
             lo[axis::3] = np.where(loaded, lo[axis::3], 0.0)
-        return Bounds(self.name, lo, hi, self.contacts.force_cols)
+        self._bounds = Bounds(self.name, lo, hi, self.contacts.force_cols)
+        return self._bounds

@@ -36,6 +36,10 @@ class ForceRegularization(Task):
 
     def set_loaded_points(self, loaded: np.ndarray, weight_N: float) -> None:
         """Share the weight among the points flagged in ``loaded`` (bool per point)."""
+        key = (tuple(loaded), weight_N)
+        if key == getattr(self, "_key", None):
+            return
+        self._key = key
         self.f_ref[:] = 0.0
         if loaded.any():
             self.f_ref[2::3][loaded] = weight_N / loaded.sum()
