@@ -13,6 +13,7 @@ back to holding the posture with damping and the failure is counted.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +42,7 @@ from .tasks import (
 )
 
 GRAVITY = 9.81
+TIMING_HISTORY = 200_000  # ticks of timing kept for statistics (1000 s at 5 ms)
 
 
 @dataclass
@@ -68,7 +70,8 @@ class ControllerStats:
     qp_failures: int = 0
     relaxed_ticks: int = 0      # ticks whose hard slacks had to be released (infeasible without)
     last_failure: str = ""
-    timings: list[TickTiming] = field(default_factory=list)
+    # The last TIMING_HISTORY ticks (bounded: a long run must not grow memory).
+    timings: deque[TickTiming] = field(default_factory=lambda: deque(maxlen=TIMING_HISTORY))
 
 
 class WholeBodyController:

@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""Soak: a long headless gaze_occlusion run with the target moving back and forth (right, then
+left beyond the wall's edge, every 5 s): no QP failure, no fall, tick p99 and memory flat.
+
+    python benchmarks/soak.py [--minutes 30] [--json FILE]
+
+Prints, per simulated minute: tick median/p99, real-time factor, resident memory; then start vs
+end. Not a pytest test (it takes the time it says); the numbers go in the README.
+"""
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from vsdemo.config import RunConfig, build, resolve_run_data  # noqa: E402
+from vsdemo.loop import ClosedLoop  # noqa: E402
+
+RIGHT, LEFT = [1.14, -0.40, 0.88], [1.30, 1.00, 0.90]
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--minutes", type=float, default=30.0)
+    p.add_argument("--json")
+    args = p.parse_args()
+    duration = 60.0 * args.minutes
+    data = resolve_run_data("gaze_occlusion")
+    data["duration_s"] = duration
+    data["target"]["moves"] = [
+        {"t_s": 1.0 + 5.0 * k, "position_m": RIGHT if k % 2 == 0 else LEFT, "duration_s": 2.0}
+        for k in range(int(duration / 5.0))
+    ]
+    cfg = build(RunConfig, data)
+    loop = ClosedLoop(cfg)
+    rows = []
+    ticks_per_minute = round(min(60.0, duration / 2) / cfg.sim.dt_control_s)  # a row per minute
+    wall0 = time.perf_counter()
+    while loop.tick < round(duration / cfg.sim.dt_control_s):
+        loop.step()
+        if loop.monitor.fall.fell:
+            print(f"FELL at {loop.t:.1f} s: {loop.monitor.fall.reason}")
+            break
+        if loop.tick % ticks_per_minute == 0:
+            ms = np.array([t.total_s for t in list(loop.controller.stats.timings)[-ticks_per_minute:]]) * 1e3
+            row = {"minute": loop.t / 60.0, "tick_median_ms": float(np.median(ms)),
+                   "tick_p99_ms": float(np.percentile(ms, 99)), "rss_mb": rss_mb(),
+                   "rtf": loop.t / (time.perf_counter() - wall0),
+                   "qp_failures": loop.controller.stats.qp_failures}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    loop.close()
+    first, last = rows[0], rows[-1]
+    summary = {"minutes": last["minute"], "fell": loop.monitor.fall.fell, "qp_failures": last["qp_failures"],
+               "start": first, "end": last, "rss_growth_percent": 100.0 * (last["rss_mb"] / first["rss_mb"] - 1.0)}
+    print(json.dumps(summary, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"summary": summary, "minutes": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
