@@ -135,7 +135,7 @@ landmark:                  # a second tracked feature (a static sphere), detecte
   enabled: false           # not servoed: only the field-of-view constraint keeps it in view
   position_m: [1.2, -0.25, 0.7]
   radius_m: 0.04
-  color: green
+  color: cyan              # not a colour of the hand marker's dots (they can be in view)
 
 wall:                      # the occluder: a box in PyBullet, rendered in the camera image
   enabled: false

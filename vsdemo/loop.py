@@ -39,6 +39,7 @@ def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> 
 
 
 WALL_RGBA = (0.85, 0.82, 0.75, 1.0)
+FOV_HOLD_LOST_S = 1.0  # how long a lost feature stays constrained (predicted) [s]
 
 # Where a hidden target goes: under the floor, out of every view.
 HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)
@@ -291,8 +292,11 @@ class ClosedLoop:
             goal = self.hand_goal(self.t)
             self.hand.set_relative_pose(goal.actInv(hand_pose) if hand_pose is not None else None)
         if self.fov is not None:
+            # A feature lost near the border is still predicted and kept in for a while: losing
+            # it is what the bound prevents, not a reason to let go.
             points = [self.perception.points[name] for name in self.fov_features]
-            self.fov.set_points(*(np.array([getattr(p, a) for p in points]) for a in ("x", "y", "Z", "visible")))
+            valid = np.array([p.recent(self.t, FOV_HOLD_LOST_S) for p in points])
+            self.fov.set_points(*(np.array([getattr(p, a) for p in points]) for a in ("x", "y", "Z")), valid)
         if self.gaze is not None:
             if self.hand is not None and self.cfg.hand.gaze_on_hand:
                 self.gaze.set_feature(_point_in_camera(T_world_camera_model, hand_pose))

@@ -27,7 +27,12 @@ from .vision import ColorBlobDetector, TargetMeasurement
 
 @dataclass
 class PointEstimate:
-    """The controller's current belief of one image point: normalized x, y and depth Z [m]."""
+    """The controller's belief of one image point: normalized x, y and depth Z [m].
+
+    ``visible``: seen in the last frame. A blob touching the image border is not used to correct
+    (its centre is biased inward, exactly when a visibility bound needs it most): the point is
+    then predicted, as between frames, and :meth:`recent` says whether it was seen lately.
+    """
 
     x: float = math.nan
     y: float = math.nan
@@ -36,14 +41,17 @@ class PointEstimate:
     t_measured: float = -math.inf
 
     def correct(self, m: TargetMeasurement, t: float) -> None:
-        self.visible = bool(m.detected and np.isfinite(m.Z_m) and m.Z_m > 0)
+        self.visible = bool(m.detected and not m.touches_border and np.isfinite(m.Z_m) and m.Z_m > 0)
         if self.visible:
             self.x, self.y, self.Z = float(m.x), float(m.y), float(m.Z_m)
             self.t_measured = t
 
+    def recent(self, t: float, horizon_s: float) -> bool:
+        return t - self.t_measured <= horizon_s
+
     def predict(self, v_camera: np.ndarray, dt: float) -> None:
         """One Euler step of a static point's image motion under camera twist v_camera (LOCAL)."""
-        if not self.visible:
+        if not np.isfinite(self.Z):
             return
         xdot, ydot, Zdot = point_feature_rates(self.x, self.y, self.Z, v_camera)
         self.x += xdot * dt

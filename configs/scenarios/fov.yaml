@@ -1,5 +1,5 @@
 # fov (paper Sec. III, eq. 23): the gaze follows a fast (1 s) but continuous target motion far to
-# the left, while a second tracked feature (a green landmark on the right, detected in the image,
+# the left, while a second tracked feature (a cyan landmark on the right, detected in the image,
 # not servoed) must stay in the image. Without the constraint the gaze pushes the landmark out;
 # with it, the landmark stays in and the gaze stops short of centring the target.
 scenario: fov
