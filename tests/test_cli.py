@@ -92,3 +92,13 @@ def test_set_overrides_and_yaml_numbers():
     assert cfg.controller.com.kp == 30.0 and cfg.controller.osqp_eps == 1e-4
     with pytest.raises(ConfigError, match="^controller.com.weight: must be a number"):
         load_run_config("stand", assignments=["controller.com.weight=[1]"])
+
+
+def test_overwrite_replaces_a_previous_run_and_nothing_else(tmp_path):
+    out = tmp_path / "run"
+    assert run_app("--headless", "--duration", "0.3", "--out", str(out), "--quiet").returncode == 0
+    (out / "notes.txt").write_text("mine")
+    r = run_app("--headless", "--duration", "0.2", "--out", str(out), "--quiet", "--overwrite")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(0.2)
+    assert (out / "notes.txt").read_text() == "mine"

@@ -29,9 +29,10 @@ from .vision import ColorBlobDetector, TargetMeasurement
 class PointEstimate:
     """The controller's belief of one image point: normalized x, y and depth Z [m].
 
-    ``visible``: seen in the last frame. A blob touching the image border is not used to correct
-    (its centre is biased inward, exactly when a visibility bound needs it most): the point is
-    then predicted, as between frames, and :meth:`recent` says whether it was seen lately.
+    ``visible``: seen in the last frame; when it is not, the point is still predicted, as
+    between frames, and :meth:`recent` says whether it was seen lately. (A blob cut by the image
+    border still corrects: its centre is biased inward by a fraction of its radius, while a
+    prediction alone drifts within a second.)
     """
 
     x: float = math.nan
@@ -41,7 +42,7 @@ class PointEstimate:
     t_measured: float = -math.inf
 
     def correct(self, m: TargetMeasurement, t: float) -> None:
-        self.visible = bool(m.detected and not m.touches_border and np.isfinite(m.Z_m) and m.Z_m > 0)
+        self.visible = bool(m.detected and np.isfinite(m.Z_m) and m.Z_m > 0)
         if self.visible:
             self.x, self.y, self.Z = float(m.x), float(m.y), float(m.Z_m)
             self.t_measured = t

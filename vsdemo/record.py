@@ -44,13 +44,24 @@ class OutputDirError(ValueError):
     """The output folder cannot be used (one-line message)."""
 
 
+# What a run writes in its folder: --overwrite removes these (and only these) first.
+OUTPUT_FILES = ("config.yaml", "summary.json", "balance.png", "fig2_image_error.png", "fig4_pose_error.png",
+                "camera_frame.png", "camera.mp4", "external.mp4", "preview.gif")
+
+
 def prepare_output_dir(path: Path, overwrite: bool = False) -> Path:
-    """Create ``path``; refuse an existing non-empty folder unless ``overwrite``."""
+    """Create ``path``; refuse an existing non-empty folder unless ``overwrite``, which removes a
+    previous run's outputs (OUTPUT_FILES and log/chunk_*.npz), never anything else."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"--out {path}: exists and is not a folder")
-    if path.is_dir() and any(path.iterdir()) and not overwrite:
-        raise OutputDirError(f"--out {path}: folder is not empty (choose a new one, or pass --overwrite)")
+    if path.is_dir() and any(path.iterdir()):
+        if not overwrite:
+            raise OutputDirError(f"--out {path}: folder is not empty (choose a new one, or pass --overwrite)")
+        for name in OUTPUT_FILES:
+            (path / name).unlink(missing_ok=True)
+        for chunk in (path / "log").glob("chunk_*.npz"):
+            chunk.unlink()
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
