@@ -97,7 +97,8 @@ class LinkPoseEstimate:
                 return
         self._disagreeing = 0
         self.T_world_link = measured
-        self._T_world_link_model_at_frame = T_world_link_model
+        # A COPY: the model's placement is a view of pinocchio's data, updated in place each tick.
+        self._T_world_link_model_at_frame = pin.SE3(T_world_link_model)
 
     def current(self, T_world_link_model: pin.SE3) -> pin.SE3 | None:
         if self.T_world_link is None:
