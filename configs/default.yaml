@@ -63,6 +63,9 @@ camera:                    # the robot's head camera (robot config: camera_frame
   height_px: 240
   rate_hz: 30.0            # frames per second, independent of the control period
   shadows: false           # shadows cost ~+60 % render time
+  pipeline: serial         # serial: rendered in the control loop, used in the same tick |
+                           # lockstep: rendered by a second process in parallel, frame k used when
+                           # frame k+1 is taken (a fixed one-frame latency, still deterministic)
 
 vision:
   pixel_noise_std_px: 0.1  # Gaussian noise added to each detected image point [px] (seeded)

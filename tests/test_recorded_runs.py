@@ -158,3 +158,20 @@ def test_sigint_finishes_summary_and_figures(tmp_path):
     assert 2.0 <= s["sim_time_s"] < 60.0
     assert (out / "balance.png").is_file()
     assert len(read_log(out / "log")["t"]) == round(s["sim_time_s"] / 0.005)
+
+
+def test_lockstep_pipeline_is_deterministic_and_converges(tmp_path):
+    """The second-process renderer (camera.pipeline=lockstep): frame k is used when frame k+1
+    is taken, so runs stay reproducible bit for bit, and the gaze still converges."""
+    logs = []
+    for name in ("a", "b"):
+        cfg = load_run_config("gaze", assignments=["duration_s=3.0", "camera.width_px=160", "camera.height_px=120",
+                                                   "camera.pipeline=lockstep"])
+        out = tmp_path / name
+        out.mkdir()
+        summary = run_headless(cfg, out, show_progress=False)
+        logs.append(read_log(out / "log"))
+    assert not summary["fell"] and summary["qp_failures"] == 0
+    assert summary["tasks"]["gaze"]["time_to_converge_s"][0] < 3.0
+    for k in ("q", "tasks.gaze.error", "features.target.px"):
+        assert np.array_equal(logs[0][k], logs[1][k], equal_nan=True), k

@@ -162,6 +162,7 @@ class CameraConfig:
     height_px: int = bounded(16, 4096)
     rate_hz: float = bounded(0.0, 1000.0, lo_open=True)
     shadows: bool
+    pipeline: Literal["serial", "lockstep"]   # lockstep: rendered by a second process, one frame late
 
 
 @dataclasses.dataclass(frozen=True)

@@ -136,6 +136,9 @@ class ClosedLoop:
         self.wall_time_s = 0.0
         self.camera_frame_this_tick = False
         self._build_vision()
+        self.renderer = None
+        if self.perception is not None and cfg.camera.pipeline == "lockstep":
+            self._start_renderer()
 
     def _build_vision(self) -> None:
         cfg, robot = self.cfg, self.robot
@@ -269,6 +272,49 @@ class ClosedLoop:
             p = HIDDEN_TARGET_POSITION_M
         self.sim.move_target(p)
 
+    def _start_renderer(self) -> None:
+        """Lock-step pipeline: a second process renders frame k while the loop runs on."""
+        from .render_process import (RenderProcess, joint_ids_by_name, render_joint_names,
+                                     scene_from_closed_loop)
+
+        names = render_joint_names(self.sim.client, self.sim.body)
+        self._render_joint_ids = joint_ids_by_name(self.sim.client, self.sim.body, names)
+        self.renderer = RenderProcess(scene_from_closed_loop(self), names, max_in_flight=2)
+        self._frames_submitted = 0
+        self._pending = None            # (frame, t, T_world_camera_model, T_world_hand_model)
+        self._twists_since: list[np.ndarray] = []
+
+    def _take_frame(self, T_world_camera_model, T_world_hand_model) -> None:
+        """A camera frame is due: render it now (serial) or submit it and use the previous one
+        (lockstep), so that the perception always gets (image, time, model poses of that time)."""
+        p = self.perception
+        if self.renderer is None:
+            image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
+            p.process(image, self.t, T_world_camera_model, T_world_hand_model)
+            self.camera_frame_this_tick = True
+            return
+        from .render_process import read_render_state
+
+        q, base = read_render_state(self.sim.client, self.sim.body, self._render_joint_ids)
+        k = self._frames_submitted
+        self.renderer.submit(k, q, base, {"target": self.sim.target_position()} if self.target_script else None,
+                             self.true_camera_placement().homogeneous)
+        self._frames_submitted += 1
+        previous, self._pending = self._pending, (k, self.t, pin.SE3(T_world_camera_model),
+                                                  pin.SE3(T_world_hand_model) if T_world_hand_model is not None else None)
+        if previous is not None:
+            frame, t, T_cam, T_hand = previous
+            p.process(self.renderer.result(frame), t, T_cam, T_hand)
+            for v_camera in self._twists_since:  # bring the frame's estimate to the present
+                p.between_frames(v_camera)
+            self.camera_frame_this_tick = True
+        self._twists_since = []
+
+    def _frame_due(self) -> bool:
+        if self.renderer is None:
+            return self.perception.frame_due(self.tick)
+        return self.tick * self.dt >= self._frames_submitted / self.cfg.camera.rate_hz - 1e-9
+
     def _see(self) -> None:
         """Camera frame if due (rendered from the true state), else predict the features.
         Everything the controller gets here comes from the image and its own model."""
@@ -277,12 +323,13 @@ class ClosedLoop:
         T_world_hand_model = s.placement(self.hand_frame_id) if self.hand is not None else None
         self.camera_frame_this_tick = False
         if self.perception is not None:
-            if self.perception.frame_due(self.tick):
-                self.camera_frame_this_tick = True
-                image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
-                self.perception.process(image, self.t, T_world_camera_model, T_world_hand_model)
+            if self._frame_due():
+                self._take_frame(T_world_camera_model, T_world_hand_model)
             else:
-                self.perception.between_frames(s.jacobian(self.robot.camera_frame_id) @ s.v)
+                v_camera = s.jacobian(self.robot.camera_frame_id) @ s.v
+                self.perception.between_frames(v_camera)
+                if self.renderer is not None:
+                    self._twists_since.append(v_camera)
         hand_pose = None
         if self.hand is not None:
             if self.cfg.hand.pose_source == "model":  # open loop: the model's forward kinematics
@@ -334,4 +381,6 @@ class ClosedLoop:
         self.wall_time_s += time.perf_counter() - t_wall
 
     def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
         self.sim.close()

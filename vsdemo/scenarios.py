@@ -16,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from .camera import points_in_camera
 from .config import ConfigError, RunConfig
@@ -178,10 +179,12 @@ class VisibilityScenario(GazeScenario):
         if len(loop.wall_points_world):
             uv = cam.project(points_in_camera(T, loop.wall_points_world))  # NaN behind the camera
             row["truth.occlusion.inside_px"] = np.nan_to_num(inside_image_px(uv, cam.width, cam.height), nan=-1e9)
-            row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered(T))
+            row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered())
             # Wall pixels in this frame (segmentation): the sliver between sampled edge points.
-            seg = loop.perception.last_image.segmentation
-            row["truth.occlusion.wall_pixels"] = int(np.count_nonzero(seg == loop.wall_body)) if loop.camera_frame_this_tick else 0
+            row["truth.occlusion.wall_pixels"] = (
+                int(np.count_nonzero(loop.perception.last_image.segmentation == loop.wall_body))
+                if loop.camera_frame_this_tick else 0
+            )
         for name in ("fov", "occlusion"):
             c = getattr(loop, name)
             slack = loop.slack(c) if c is not None else np.zeros(0)
@@ -189,16 +192,17 @@ class VisibilityScenario(GazeScenario):
             row[f"constraints.{name}.max_slack"] = float(slack.max()) if slack.size else 0.0
         return row
 
-    def _target_covered(self, T_world_camera) -> bool:
-        """The rendered wall covers the target's true centre (segmentation of this frame)."""
+    def _target_covered(self) -> bool:
+        """The rendered wall covers the target's true centre (segmentation of the frame used)."""
         loop = self.loop
-        P = T_world_camera.actInv(loop.sim.target_position())
+        image = loop.perception.last_image
+        P = points_in_camera(pin.SE3(image.T_world_camera), [loop.sim.target_position()])[0]
         if P[2] <= 0:
             return False
         u, v = loop.camera.project(P)
         if not (0 <= u < loop.camera.width and 0 <= v < loop.camera.height):
             return False
-        return int(loop.perception.last_image.segmentation[int(v), int(u)]) == loop.wall_body
+        return int(image.segmentation[int(v), int(u)]) == loop.wall_body
 
     @classmethod
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:
