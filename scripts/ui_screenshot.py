@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Make docs/ui.png: a screenshot of the web UI (robot, camera panel, controls) for the README.
 
-    python scripts/ui_screenshot.py [--out docs/ui.png] [--port 8765] [--scenario gaze]
+    python scripts/ui_screenshot.py [--out docs/ui.png] [--port N] [--scenario gaze]
 
 Starts the UI (``python -m vsdemo.ui``) on a local port, opens it in Debian's headless Chromium
 (/usr/bin/chromium, driven by Python Playwright; no browser is downloaded), moves the target
@@ -15,9 +15,9 @@ import argparse
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -66,23 +66,30 @@ def sim_time(page) -> float:
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "ui.png")
-    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--port", type=int, default=0, help="0: a free port")
     p.add_argument("--scenario", default="gaze")
     p.add_argument("--width", type=int, default=1600)
-    p.add_argument("--height", type=int, default=900)
+    p.add_argument("--height", type=int, default=1000)
     args = p.parse_args()
     if not os.path.exists(CHROMIUM):
         print(f"error: {CHROMIUM} is missing (apt-get install chromium)", file=sys.stderr)
         return 2
     from playwright.sync_api import sync_playwright
 
+    if args.port == 0:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            args.port = s.getsockname()[1]
     proc = start_ui(args.port, args.scenario)
     try:
-        with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": args.width, "height": args.height})
             page.goto(f"http://127.0.0.1:{args.port}/")
             t0 = sim_time(page)
+            close = page.locator(".mantine-Notification-closeButton")  # viser's "software WebGL" notice
+            if close.count():
+                close.first.click()
             # The scripted target steps (scenario YAML), replayed from now: the gaze follows.
             page.get_by_role("button", name=re.compile(r"^Play script$")).click()
             while sim_time(page) < t0 + 2.4:  # just after the first step: the gaze is moving

@@ -23,7 +23,6 @@ import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -61,6 +60,14 @@ def poll(predicate, timeout_s: float, what: str, interval_s: float = 0.2, detail
             extra = f": {detail()}" if detail is not None else ""
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}{extra}")
         time.sleep(interval_s)
+
+
+_T0 = time.monotonic()
+
+
+def log(message: str) -> None:
+    """Progress with timestamps (shown with pytest -s; the browser test's phases take seconds)."""
+    print(f"[{time.monotonic() - _T0:6.1f} s] {message}", flush=True)
 
 
 def describe(s) -> str:
@@ -216,11 +223,11 @@ def browser_ui():
     from playwright.sync_api import sync_playwright
 
     ui = RunningUI("gaze")
-    profile = tempfile.TemporaryDirectory()
     try:
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            context = browser.new_context(viewport={"width": 1400, "height": 860})
+            # A small window: software WebGL's cost is the canvas's pixel count.
+            context = browser.new_context(viewport={"width": 1280, "height": 720})
             page = context.new_page()
             page.set_default_timeout(30_000)
             page.goto(ui.url)
@@ -228,7 +235,6 @@ def browser_ui():
             browser.close()
     finally:
         rc = ui.close()
-        profile.cleanup()
     assert rc == 0
 
 
@@ -239,7 +245,8 @@ def test_ui_in_a_real_browser(browser_ui):
     poll(lambda: app.server.get_clients(), 30, "the page to connect")
     poll(lambda: (ui.snapshot() is not None and ui.snapshot().status == "running"), 60, "the loop to run")
     sim_time(page)
-    close = page.get_by_role("button", name="Close")  # viser's "software WebGL" notice
+    log("page connected, loop running")
+    close = page.locator(".mantine-Notification-closeButton")  # viser's "software WebGL" notice
     if close.count():
         close.first.click()
     client = next(iter(app.server.get_clients().values()))
@@ -254,8 +261,9 @@ def test_ui_in_a_real_browser(browser_ui):
     clip = {"x": max(px[:, 0].min(), box["x"]), "y": max(px[:, 1].min(), box["y"])}
     clip["width"] = min(px[:, 0].max(), box["x"] + box["width"]) - clip["x"]
     clip["height"] = min(px[:, 1].max(), box["y"] + box["height"]) - clip["y"]
-    seen = poll(lambda: orange_pixels(screenshot_array(page, clip)) > 500 and orange_pixels(screenshot_array(page, clip)),
-                60, "the robot's meshes in the 3D view")
+    seen = poll(lambda: (n := orange_pixels(screenshot_array(page, clip))) > 500 and n, 60,
+                "the robot's meshes in the 3D view")
+    log(f"robot seen: {seen} orange px")
     app.robot_root.visible = False
     try:
         hidden = poll(lambda: (n := orange_pixels(screenshot_array(page, clip))) < 50 and n + 1, 30,
@@ -264,6 +272,7 @@ def test_ui_in_a_real_browser(browser_ui):
         app.robot_root.visible = True
     assert seen > 10 * max(hidden, 1), (seen, hidden)
 
+    log(f"robot hidden: {hidden} orange px")
     # --- Pause stops sim time, Resume restarts it.
     click_button(page, "Pause")
     poll(lambda: re.search(r"state\s+paused", page_text(page)), 30, "'paused' on the page")
@@ -274,6 +283,7 @@ def test_ui_in_a_real_browser(browser_ui):
     click_button(page, "Resume")
     poll(lambda: sim_time(page) > t_paused + 0.3, 30, "sim time to run again after Resume")
 
+    log("pause/resume checked")
     # Settle: the gaze is converged before the drag.
     poll(lambda: ui.snapshot().gaze_state == "converged", 60, "the initial gaze to converge")
     image_before = camera_panel_image(page)
@@ -289,11 +299,13 @@ def test_ui_in_a_real_browser(browser_ui):
         page.mouse.move(*(tip + direction * step_px))
     page.mouse.up()
     t_drag = ui.snapshot().t
+    log("dragged")
     moved = poll(lambda: ui.snapshot().target_m[2] - target_before[2] > 0.05 and ui.snapshot().target_m,
                  20, "the target to move up in the simulation")
     assert np.linalg.norm(moved[:2] - target_before[:2]) < 0.02  # along z only
     assert ui.snapshot().script_playing is False
 
+    log(f"target moved to {moved}")
     # The gaze error jumps (the controller sees the target off-centre), then converges.
     peak = 0.0
 
@@ -310,13 +322,16 @@ def test_ui_in_a_real_browser(browser_ui):
     error_px = status_value(page, "gaze error")
     assert error_px is not None and error_px < 3.0, page_text(page)
 
+    log(f"gaze converged after a {peak:.1f} px peak")
     # --- the camera panel shows the new view (the head turned up).
     image_after = poll(lambda: (im := camera_panel_image(page)).shape == image_before.shape
                        and np.abs(im - image_before).mean() > 3.0 and im, 20, "the camera panel to change")
     assert np.abs(image_after - image_before).mean() > 3.0
 
+    log(f"camera panel changed by {np.abs(image_after - image_before).mean():.1f} on average")
     # --- a second tab closing, and garbage from a client, change nothing for this tab.
     page2 = context.new_page()
+    page2.set_viewport_size({"width": 480, "height": 320})
     page2.goto(ui.url)
     poll(lambda: len(app.server.get_clients()) >= 2, 30, "the second tab to connect")
     page2.close()
@@ -324,13 +339,15 @@ def test_ui_in_a_real_browser(browser_ui):
     _send_garbage(ui)
     t_now = sim_time(page)
     poll(lambda: sim_time(page) > t_now + 0.2, 30, "sim time to keep running for the first tab")
+    log("second tab and garbage checked")
     s = ui.snapshot()
     assert s.status == "running" and not s.fell
     from vsdemo.ui import GAIN_RANGES
 
     for gains in s.gains.values():  # every gain in the loop is still finite and in its range
         assert all(lo <= v <= hi for v, (lo, hi) in zip(gains, GAIN_RANGES.values())), s.gains
-    assert app.gain_task.value in app._gains and math.isfinite(app.k_slider.value)
+    poll(lambda: app.gain_task.value in app._gains and math.isfinite(app.k_slider.value)
+         and app.zeta_slider.value >= 0, 10, "the UI to show valid values again")
 
 
 def _send_garbage(ui) -> None:

@@ -11,6 +11,7 @@ from .config import ConfigError, available_scenarios, load_robot_config, load_ru
 from .record import OutputDirError, prepare_output_dir
 
 EXIT_USAGE = 2
+UI_DEFAULT_SCENARIO = "gaze_occlusion"  # the richest scenario: gaze, wall, occlusion avoidance
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, not argparse's usage + message
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             assignments.append(f"robot={args.robot}")
         scenario = args.scenario
         if scenario is None and args.config is None:
-            scenario = "stand"
+            scenario = "stand" if args.headless else UI_DEFAULT_SCENARIO
         cfg = load_run_config(scenario, args.config, assignments)
 
         load_robot_config(cfg.robot)  # fail early, with one line, on an unknown robot
@@ -97,8 +98,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
                   f"RTF {summary['realtime_factor']:.2f}, success {verdict}")
             return 0 if summary["complete"] else 1
-        print("error: the interactive UI is not built yet; use --headless (see README)", file=sys.stderr)
-        return EXIT_USAGE
+        from .ui import run_ui
+
+        return run_ui(cfg, args.host, args.port)
     except (ConfigError, OutputDirError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE

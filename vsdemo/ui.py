@@ -8,14 +8,24 @@ loop's numbers (sim time, real-time factor, deadline misses, tick times, QP fail
 margin). Controls: scenario, pause/resume, reset, scripted target motion, task toggles and
 gains, a push.
 
-Threads and processes (measured, see ``_measure_note`` below and the project report):
+Threads and processes:
 
 - The simulation + controller (one :class:`vsdemo.loop.ClosedLoop`) run in a CHILD PROCESS
   (multiprocessing, spawn) by default, paced in real time by :class:`RealTimeRunner`: it
-  sleeps to each 5 ms deadline and counts the ticks that end after theirs. PyBullet and
-  ViserUrdf.update_cfg (~13 ms per call for JVRC-1) both hold the GIL, so in one process the
-  scene streaming steals the loop's time; with the loop in its own process it does not.
-  ``backend="thread"`` keeps everything in one process (for comparison and debugging).
+  sleeps to each 5 ms deadline, counts the ticks that end after theirs ("deadline misses";
+  while the loop catches up after a long tick, e.g. a camera frame, the following ticks
+  count too) and drops a backlog over MAX_LAG_S ("slips"). PyBullet (stepping, the camera
+  render) and the scene streaming (ViserUrdf.update_cfg ~11 ms per call for JVRC-1, ~5 ms
+  with :class:`_FastViserUrdf`) all hold the GIL, so in one process the streaming takes the
+  loop's time. Measured on the project's 2-core machine (other jobs running; ``gaze``; 12 s
+  windows in one run; clients that receive the whole stream without rendering it):
+  loop in a thread: real-time factor 0.86 / 0.70 / 0.56 with 0 / 1 / 2 clients, tick p99
+  33 / 41 / 66 ms, the loop getting 0.97 / 0.79 / 0.69 of a core; loop in a child process:
+  0.93 / 0.87 / 0.79, p99 29 / 36 / 35 ms, 0.93-1.0 core. (``gaze`` alone needs ~1.1 CPU
+  seconds per simulated second here, most of it the 30 Hz camera render, so it runs a little
+  below real time even headless; ``stand`` holds 1.00 in the child process with 0-2 clients.)
+  A headless Chromium on the same 2 cores (software WebGL) takes ~0.9 core itself, which
+  slows either design. ``backend="thread"`` keeps one process (comparison, debugging).
 - UI callbacks never touch the loop: they write a small locked :class:`Commands` object
   (latest value wins for settings, a list for one-shot events); the loop takes it at the start
   of a tick. Across processes the commands travel on a queue into the child's own Commands.
@@ -44,7 +54,6 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import cv2
@@ -65,10 +74,10 @@ TARGET_BOX_M = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 2.5))  # the target is clamped i
 PUSH_MAX_N = 300.0
 PUSH_DURATION_S = 0.2
 FORCE_ARROW_M_PER_N = 0.002
-NOT_CONVERGING_AFTER_S = 1.5
-INITIAL_CAMERA_POSITION = (3.0, -2.2, 1.65)   # the browser's initial view (tests project with it)
-INITIAL_CAMERA_LOOK_AT = (0.55, 0.0, 0.75)
-INITIAL_CAMERA_FOV_RAD = math.radians(50.0)  # after a target move, an error that stopped shrinking for this long
+NOT_CONVERGING_AFTER_S = 1.5  # after a target move, an error that stopped shrinking for this long
+INITIAL_CAMERA_POSITION = (2.75, -2.05, 1.5)  # the browser's initial view (tests project with it)
+INITIAL_CAMERA_LOOK_AT = (0.55, -0.05, 0.72)
+INITIAL_CAMERA_FOV_RAD = math.radians(45.0)
 
 # Gains the UI may set: (k range, damping ratio range, weight range).
 GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.0, 3.0), "w": (0.0, 3000.0)}
@@ -96,17 +105,14 @@ class Commands:
         self._lock = threading.Lock()
         self._settings: dict[Any, Any] = {}
         self._events: list[tuple[str, Any]] = []
-        self._version = 0
 
     def set(self, key, value) -> None:
         with self._lock:
             self._settings[key] = value
-            self._version += 1
 
     def event(self, name: str, value: Any = None) -> None:
         with self._lock:
             self._events.append((name, value))
-            self._version += 1
 
     def put(self, message: tuple) -> None:
         """Apply one ("set", key, value) or ("event", name, value) message (from a queue)."""
@@ -115,10 +121,6 @@ class Commands:
             self.set(key, value)
         elif kind == "event":
             self.event(key, value)
-
-    @property
-    def version(self) -> int:
-        return self._version
 
     def take(self) -> tuple[dict, list]:
         with self._lock:
@@ -150,7 +152,8 @@ class Snapshot:
     seq: int = 0
     scenario: str = ""
     status: str = "starting"           # starting | running | paused | building | error
-    error: str = ""
+    error: str = ""                     # fatal for this scenario: Reset or choose another
+    notice: str = ""                    # non-fatal (e.g. a scenario that did not build)
     t: float = 0.0
     q: np.ndarray | None = None         # sim truth: base position, quaternion xyzw, joints
     target_m: np.ndarray | None = None  # the sphere's position in the simulator
@@ -257,6 +260,8 @@ class RealTimeRunner:
         self.persistent: dict[Any, Any] = {}   # settings re-applied after a rebuild
         self.build_count = 0
         self.scene_objects: list = []
+        self.notice = ""   # a non-fatal message for the UI (a scenario that did not build)
+        self._failed_parts: set[str] = set()
         self._reset_stats()
 
     # ------------------------------------------------------------------ stats
@@ -294,13 +299,18 @@ class RealTimeRunner:
         from .loop import ClosedLoop
 
         self._publish_now(status="building")
+        try:
+            loop = ClosedLoop(cfg)
+        except Exception as exc:  # keep the running scenario, say why
+            self.notice = f"could not build scenario {cfg.scenario!r}: {exc}"
+            traceback.print_exc()
+            if self.loop is None:
+                self.error = self.notice
+            return
+        loop.target_script = None  # the scripted motion is off until "play script"
         if self.loop is not None:
             self.loop.close()
-            self.loop = None
-        self.cfg = cfg
-        loop = ClosedLoop(cfg)
-        loop.target_script = None  # the scripted motion is off until "play script"
-        self.loop = loop
+        self.loop, self.cfg, self.notice = loop, cfg, ""
         self.build_count += 1
         self.scene_objects = _scene_objects(cfg)
         self.error = ""
@@ -333,7 +343,7 @@ class RealTimeRunner:
             try:
                 self._apply_event(name, value)
             except ConfigError as exc:
-                self.error = str(exc)
+                self.notice = str(exc)
             except Exception as exc:
                 print(f"vsdemo ui: ignored event {name!r}: {exc}", file=sys.stderr)
 
@@ -377,8 +387,10 @@ class RealTimeRunner:
             if value not in available_scenarios():
                 return
             cfg = self.base_cfg if value == self.base_cfg.scenario else load_run_config(value)
-            self.persistent = {}
+            persistent, self.persistent = self.persistent, {}
             self.build(cfg)
+            if self.loop is None or self.cfg is not cfg:  # it did not build: keep the old settings
+                self.persistent = persistent
         elif loop is None:
             return
         elif name == "push":
@@ -435,11 +447,10 @@ class RealTimeRunner:
         self._last_target = p
 
     def snapshot(self, status: str | None = None) -> Snapshot:
-        from .loop import signed_distance_in_hull
-
         self.seq += 1
         loop = self.loop
-        s = Snapshot(seq=self.seq, scenario=self.cfg.scenario, error=self.error, **self.stats())
+        s = Snapshot(seq=self.seq, scenario=self.cfg.scenario, error=self.error, notice=self.notice,
+                     **self.stats())
         if status is not None:
             s.status = status
         elif self.error:
@@ -448,70 +459,101 @@ class RealTimeRunner:
             s.status = "paused" if self.paused else "running"
         if loop is None:
             return s
-        sim, cfg = loop.sim, loop.cfg
         s.t = loop.t
-        state = loop.last_state if loop.last_state is not None else sim.read_state()
+        state = loop.last_state if loop.last_state is not None else loop.sim.read_state()
         s.q = state.q.copy()
         s.gains = dict(self.gains)
         s.build, s.scene_objects = self.build_count, self.scene_objects
-        if cfg.target.enabled:
-            s.target_m = sim.target_position()
-            s.target_home_m = tuple(cfg.target.start_m)
+        # The rest is for display only: a part that fails (the loop's internals change) must not
+        # stop the snapshots, so each part is guarded and the first failure is shown once.
+        for part in (self._snap_target, self._snap_camera, self._snap_gaze, self._snap_balance,
+                     self._snap_contacts, self._snap_misc):
+            try:
+                part(loop, s)
+            except Exception as exc:
+                name = part.__name__
+                if name not in self._failed_parts:
+                    self._failed_parts.add(name)
+                    traceback.print_exc()
+                s.notice = s.notice or f"display of {name[6:]} failed: {exc!r}"
+        return s
+
+    def _snap_target(self, loop, s: Snapshot) -> None:
+        if loop.cfg.target.enabled:
+            s.target_m = loop.sim.target_position()
+            s.target_home_m = tuple(loop.cfg.target.start_m)
             s.script_playing = loop.target_script is not None
-        if loop.camera is not None:
-            s.has_camera = True
-            s.T_world_camera = loop.true_camera_placement().homogeneous
-            per = loop.perception
-            if per.last_image is not None:
-                s.image, s.frame = per.last_image.rgb, per.frames
-            s.camera = loop.camera
-            measurements = getattr(per, "measurements", None)
-            if measurements is None:  # older Perception: one target measurement
-                measurements = {"target": getattr(per, "last_measurement", None)}
-            m = measurements.get("target")
-            if m is not None and m.detected:
-                s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)
-            s.image_points = [(float(m.u_px), float(m.v_px), "green", name)
-                              for name, m in measurements.items()
-                              if name != "target" and m is not None and m.detected]
-            fov = getattr(loop, "fov", None)
-            if fov is not None:
-                W, H = loop.camera.width, loop.camera.height
-                def inset(d):
-                    return (d, d, W - 1 - d, H - 1 - d)
-                s.bounds_px = {"image": inset(0.0), "safety": inset(fov.safety_px),
-                               "interactive": inset(fov.interactive_px), "active": bool(np.any(fov.active))}
+
+    def _snap_camera(self, loop, s: Snapshot) -> None:
+        if loop.camera is None:
+            return
+        s.has_camera = True
+        s.camera = loop.camera
+        s.T_world_camera = loop.true_camera_placement().homogeneous
+        per = loop.perception
+        if per.last_image is not None:
+            s.image, s.frame = per.last_image.rgb, per.frames
+        measurements = getattr(per, "measurements", None)
+        if measurements is None:  # older Perception: one target measurement
+            measurements = {"target": getattr(per, "last_measurement", None)}
+        m = measurements.get("target")
+        if m is not None and m.detected:
+            s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)
+        s.image_points = [(float(m.u_px), float(m.v_px), "green", name)
+                          for name, m in measurements.items()
+                          if name != "target" and m is not None and m.detected]
+        fov = getattr(loop, "fov", None)
+        if fov is not None:
+            W, H = loop.camera.width, loop.camera.height
+
+            def inset(d):
+                return (d, d, W - 1 - d, H - 1 - d)
+
+            s.bounds_px = {"image": inset(0.0), "safety": inset(fov.safety_px),
+                           "interactive": inset(fov.interactive_px), "active": bool(np.any(fov.active))}
+
+    def _snap_gaze(self, loop, s: Snapshot) -> None:
         if loop.gaze is not None:
             s.gaze_on = loop.gaze.enabled
             s.gaze_use_Le_dot = loop.gaze.use_Le_dot
             s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*loop.gaze.desired_xy))
             s.gaze_state, s.gaze_error_px = self._gaze_state(loop)
+
+    def _snap_balance(self, loop, s: Snapshot) -> None:
+        from .loop import signed_distance_in_hull
+
+        sim = loop.sim
         s.com_m = sim.com_position()
         corners = sim.sole_corner_positions_in_contact()
         if len(corners) >= 3:
-            hull = cv2.convexHull(corners[:, :2].astype(np.float32))[:, 0, :].astype(float)
-            s.support_hull_xy = hull
+            s.support_hull_xy = cv2.convexHull(corners[:, :2].astype(np.float32))[:, 0, :].astype(float)
             s.balance_margin_m = signed_distance_in_hull(s.com_m[:2], corners[:, :2])
+        s.fell, s.fall_reason = loop.monitor.fall.fell, loop.monitor.fall.reason
+
+    def _snap_contacts(self, loop, s: Snapshot) -> None:
         cmd = loop.last_command
-        if cmd is not None:
-            c = loop.controller
-            pts = []
-            for foot in c.contacts.feet:
-                cp = c.contacts.points[foot]
-                T = c.state.placement(cp.frame_id)
-                pts.extend(T.act(np.asarray(corner)) for corner in cp.corners_in_frame)
-            s.contact_points_m = np.array(pts)
-            s.contact_forces_N = cmd.forces_N.reshape(-1, 3).copy()
+        if cmd is None:
+            return
+        c = loop.controller
+        pts = []
+        for foot in c.contacts.feet:
+            cp = c.contacts.points[foot]
+            T = c.state.placement(cp.frame_id)
+            pts.extend(T.act(np.asarray(corner)) for corner in cp.corners_in_frame)
+        s.contact_points_m = np.array(pts)
+        s.contact_forces_N = np.asarray(cmd.forces_N).reshape(-1, 3).copy()
+
+    def _snap_misc(self, loop, s: Snapshot) -> None:
         if loop.hand is not None:
             s.hand_goal = loop.hand_goal(loop.t).homogeneous
-        s.fell, s.fall_reason = loop.monitor.fall.fell, loop.monitor.fall.reason
-        timings = loop.controller.stats.timings
-        if timings:
-            s.controller_ms = timings[-1].total_s * 1e3
-            if len(timings) > 2000:  # a UI session runs for hours: keep the list bounded
+        stats = loop.controller.stats
+        timings = stats.timings
+        if timings:  # median of the last 200 ticks (one tick's value jumps with the machine's load)
+            recent = [timings[-i].total_s for i in range(1, min(len(timings), 200) + 1)]
+            s.controller_ms = float(np.median(recent)) * 1e3
+            if isinstance(timings, list) and len(timings) > 2000:  # a UI session runs for hours
                 del timings[:-1000]
-        s.qp_failures = loop.controller.stats.qp_failures
-        return s
+        s.qp_failures = stats.qp_failures
 
     def _publish_now(self, status: str | None = None) -> None:
         try:
@@ -736,11 +778,9 @@ class ProcessBackend:
 def camera_panel_image(s: Snapshot, scale: int = 2) -> np.ndarray:
     """The robot's camera frame with the detected target and the desired point drawn on it."""
     lines = _overlay_text(s)
-    try:
-        from .overlay import draw_camera_overlay  # another engineer's module, when it exists
-    except ImportError:
-        draw_camera_overlay = None
-    if draw_camera_overlay is not None and s.camera is not None:
+    overlay = _overlay_module()
+    if overlay is not None and s.camera is not None:
+        draw_camera_overlay = overlay.draw_camera_overlay
         target = None if s.target_px is None else (*s.target_px, s.target_radius_px)
         try:
             return draw_camera_overlay(s.image, s.camera, scale=scale, target_px=target,
@@ -751,11 +791,21 @@ def camera_panel_image(s: Snapshot, scale: int = 2) -> np.ndarray:
     return _draw_overlay(s.image, scale, s.target_px, s.target_radius_px, s.desired_px, lines)
 
 
+def _overlay_module():
+    """vsdemo.overlay (the overlay shared with the recorded video) if present, else None: then
+    :func:`_draw_overlay` below draws the minimal marks."""
+    try:
+        from . import overlay
+    except ImportError:
+        return None
+    return overlay if hasattr(overlay, "draw_camera_overlay") else None
+
+
 def _overlay_text(s: Snapshot) -> list[str]:
     lines = [f"t = {s.t:6.2f} s   frame {s.frame}"]
     if s.gaze_error_px is not None:
         ex, ey = s.gaze_error_px
-        lines.append(f"gaze error ({ex:+6.1f}, {ey:+6.1f}) px")
+        lines.append(f"gaze error ({ex:+6.1f}, {ey:+6.1f}) px  {s.gaze_state}")
     elif s.gaze_on:
         lines.append("target not detected")
     return lines
@@ -766,8 +816,8 @@ def _draw_overlay(rgb: np.ndarray, scale: int, target_px, target_r, desired_px, 
     img = cv2.resize(rgb, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
     img = np.ascontiguousarray(img)
     sh = 4  # sub-pixel drawing
-    def pt(p):
-        return (int(round((p[0] + 0.5) * scale * (1 << sh))), int(round((p[1] + 0.5) * scale * (1 << sh))))
+    def pt(p):  # camera pixel centre (u, v) -> the upscaled image, fixed point
+        return tuple(int(round(((c + 0.5) * scale - 0.5) * (1 << sh))) for c in p[:2])
     if desired_px is not None:
         c = pt(desired_px)
         for dx, dy in ((1, 0), (0, 1)):
@@ -934,9 +984,12 @@ class App:
         with panel.add_tab("Robot camera", viser.Icon.CAMERA):
             self.image = gui.add_image(_placeholder_image("starting the simulation..."), label=None,
                                        format="jpeg", jpeg_quality=85)
+            legend = ("green circle: the target found by OpenCV; white cross: the desired point s*"
+                      if _overlay_module() is not None else
+                      "yellow circle: the target found by OpenCV; green cross: the desired point s*")
             self.camera_caption = gui.add_markdown(
-                "<sub>The robot's head camera (PyBullet CPU renderer, 320x240 shown x2). "
-                "Yellow: the target found by OpenCV; green cross: the desired point.</sub>")
+                f"<sub>The robot's head camera as the controller sees it (PyBullet CPU renderer, "
+                f"shown x2); {legend}.</sub>")
             self.status_md = gui.add_markdown("")
             self.plot = gui.add_uplot(
                 data=(np.zeros(2), np.full(2, np.nan), np.full(2, np.nan)),
@@ -952,8 +1005,8 @@ class App:
         gui.main_panel.set_width(380)
 
         # ---------------------------------------------------------------- right panel: controls
-        gui.add_markdown("### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "
-                         "in PyBullet · pinocchio + DAQP at 5 ms</sub>")
+        gui.add_markdown("#### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "
+                         "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
         self.alert = gui.add_markdown("")
         gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
         with gui.add_folder("Run"):
@@ -972,7 +1025,7 @@ class App:
         with gui.add_folder("Tasks"):
             self.gaze_enabled = gui.add_checkbox("Gaze task (IBVS)", initial_value=cfg.gaze.enabled)
             self.gaze_enabled.on_update(lambda _: self.commands.set("gaze_enabled", bool(self.gaze_enabled.value)))
-            self.le_dot = gui.add_checkbox("L̇e term in the drift", initial_value=cfg.gaze.use_Le_dot)
+            self.le_dot = gui.add_checkbox("L̇e term (eq. 14)", initial_value=cfg.gaze.use_Le_dot)
             self.le_dot.on_update(lambda _: self.commands.set("use_Le_dot", bool(self.le_dot.value)))
             self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
             self.gain_task.on_update(lambda _: self._show_gains())
@@ -1257,11 +1310,35 @@ class App:
         if len(hist) >= 2:
             a = np.array(hist, dtype=float)
             self.plot.data = (a[:, 0], a[:, 1], a[:, 2])
+        tasks = tuple(t for t in GAIN_TASKS if t in s.gains)  # the tasks this scenario has
+        if tasks and tuple(self.gain_task.options) != tasks and s.status != "building":
+            self.gain_task.options = tasks
+            self._show_gains()
         self._update_alert(s)
+        self._sanitize_gui()
         self.status_md.content = self._status_text(s)
         if s.scenario and s.status != "building" and self.scenario.value != s.scenario \
                 and self._shown_scenario == s.scenario:
             self.scenario.value = s.scenario
+
+    def _sanitize_gui(self) -> None:
+        """Put back valid values where a client wrote garbage into a GUI element.
+
+        viser stores (and shows every tab) a value a client sends even when it is not one of a
+        dropdown's options or is NaN, and it runs no callback for a client it has not finished
+        registering; the loop never sees such values (callbacks range-check everything), this
+        only keeps what the tabs show valid."""
+        for dropdown in (self.gain_task, self.push_dir, self.scenario):
+            if dropdown.value not in dropdown.options:
+                dropdown.value = dropdown.options[0] if dropdown is not self.scenario else self._shown_scenario
+        for slider, (lo, hi) in ((self.push_force, (0.0, PUSH_MAX_N)),):
+            v = slider.value
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                slider.value = 60.0
+        task = self.gain_task.value
+        shown = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
+        if task in self._gains and clamp_gains(shown) != tuple(shown):
+            self._show_gains()
 
     def _update_alert(self, s: Snapshot) -> None:
         if s.status == "error":
@@ -1271,11 +1348,13 @@ class App:
         elif s.fell:
             text = f"⛔ **The robot fell** ({s.fall_reason}, t = {s.t:.2f} s). Press **Reset**."
         elif s.gaze_state == "not converging":
-            text = ("⚠️ **The gaze task is not converging**: the target is out of reach "
-                    "for the gaze while balance keeps priority. Bring the marker back.")
+            text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
+                    "while balance keeps priority (or its gains are too low). Bring the marker back.")
         elif s.gaze_state == "not visible":
             text = ("⚠️ **Target not in the camera image**: the gaze task faded out "
                     "(the robot just stands). Bring the marker back.")
+        elif s.notice:
+            text = f"⚠️ {s.notice}"
         elif s.status == "paused":
             text = "⏸ **Paused**"
         else:
@@ -1297,13 +1376,13 @@ class App:
             ("real-time factor", f(s.rtf, "{:.2f}")),
             ("deadline misses", f"{s.deadline_misses} (last 1 s: {s.misses_last_s}, slips: {s.slips})"),
             ("loop tick median / p99", f"{f(s.tick_ms_median, '{:.2f}')} / {f(s.tick_ms_p99, '{:.1f}')} ms"),
-            ("controller tick", f(s.controller_ms, "{:.2f} ms")),
+            ("controller tick (median)", f(s.controller_ms, "{:.2f} ms")),
             ("QP failures", str(s.qp_failures)),
             ("balance margin", f(s.balance_margin_m * 1e3 if s.balance_margin_m is not None else None, "{:.0f} mm")),
             ("gaze", gaze),
             ("gaze error", "–" if s.gaze_error_px is None else "{:.1f} px".format(math.hypot(*s.gaze_error_px))),
             ("target (sim)", target),
-            ("loop in", self.backend.name),
+            ("loop runs in", "a child process" if self.backend.name == "process" else "a thread"),
         ]
         return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
 
