@@ -94,6 +94,15 @@ class Scenario:
                 failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {self.max_foot_slip_m} m")
         return failures
 
+    def slow_convergences(self, summary: dict, task: str, event: str) -> list[str]:
+        """A failure per target/goal move the task took longer than max_time_to_converge_s after."""
+        limit = self.max_time_to_converge_s
+        return [
+            f"{task} {event} {i}: converged in {tc} s (> {limit} s or never)"
+            for i, tc in enumerate(summary["tasks"][task]["time_to_converge_s"])
+            if tc is None or tc > limit
+        ]
+
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
         path = Path(out_dir) / "balance.png"
@@ -147,11 +156,7 @@ class GazeScenario(Scenario):
         }
 
     def success_failures(self, summary: dict) -> list[str]:
-        failures = super().success_failures(summary)
-        for i, tc in enumerate(summary["tasks"]["gaze"]["time_to_converge_s"]):
-            if tc is None or tc > self.max_time_to_converge_s:
-                failures.append(f"gaze move {i}: converged in {tc} s (> {self.max_time_to_converge_s} s or never)")
-        return failures
+        return super().success_failures(summary) + self.slow_convergences(summary, "gaze", "move")
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
@@ -297,11 +302,7 @@ class HandScenario(Scenario):
         }
 
     def success_failures(self, summary: dict) -> list[str]:
-        failures = super().success_failures(summary)
-        for i, tc in enumerate(summary["tasks"]["hand"]["time_to_converge_s"]):
-            if tc is None or tc > self.max_time_to_converge_s:
-                failures.append(f"hand goal {i}: converged in {tc} s (> {self.max_time_to_converge_s} s or never)")
-        return failures
+        return super().success_failures(summary) + self.slow_convergences(summary, "hand", "goal")
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
