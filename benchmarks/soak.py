@@ -2,7 +2,7 @@
 """Soak: a long headless gaze_occlusion run with the target moving back and forth (right, then
 left beyond the wall's edge, every 5 s): no QP failure, no fall, tick p99 and memory flat.
 
-    python benchmarks/soak.py [--minutes 30] [--json FILE]
+    python benchmarks/soak.py [--minutes 30] [--pipeline lockstep|serial] [--json FILE]
 
 Prints, per simulated minute: tick median/p99, real-time factor, resident memory; then start vs
 end. Not a pytest test (it takes the time it says); the numbers go in the README.
@@ -34,10 +34,13 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--minutes", type=float, default=30.0)
     p.add_argument("--json")
+    p.add_argument("--pipeline", choices=("serial", "lockstep"), default="lockstep",
+                   help="camera pipeline (lockstep: rendered by a second process)")
     args = p.parse_args()
     duration = 60.0 * args.minutes
     data = resolve_run_data("gaze_occlusion")
     data["duration_s"] = duration
+    data["camera"]["pipeline"] = args.pipeline
     data["target"]["moves"] = [
         {"t_s": 1.0 + 5.0 * k, "position_m": RIGHT if k % 2 == 0 else LEFT, "duration_s": 2.0}
         for k in range(int(duration / 5.0))
