@@ -28,6 +28,12 @@ from .tasks.ibvs import ImagePointTask
 from .tasks.pbvs import PoseTask
 from .vision import MARKER_HSV_RANGES, MARKER_RGB, ColorBlobDetector
 
+WALL_RGBA = (0.85, 0.82, 0.75, 1.0)
+FOV_HOLD_LOST_S = 1.0  # how long a lost feature stays constrained (predicted) [s]
+# Where a hidden target goes: under the floor, out of every view.
+HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)
+
+
 def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> PointEstimate:
     """The image point (eq. 16) of a frame origin, as a feature estimate (lost when None)."""
     if T_world_point is None:
@@ -36,13 +42,6 @@ def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> 
     if Z <= 0:
         return PointEstimate()
     return PointEstimate(X / Z, Y / Z, Z, visible=True)
-
-
-WALL_RGBA = (0.85, 0.82, 0.75, 1.0)
-FOV_HOLD_LOST_S = 1.0  # how long a lost feature stays constrained (predicted) [s]
-
-# Where a hidden target goes: under the floor, out of every view.
-HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)
 
 
 @dataclass
