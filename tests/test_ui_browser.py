@@ -212,10 +212,29 @@ def orange_pixels(rgb: np.ndarray) -> int:
 
 
 def camera_panel_image(page) -> np.ndarray:
-    """The robot camera panel: the largest <img> (viser sends it as a blob)."""
-    imgs = [i for i in page.locator("img").all() if (i.get_attribute("src") or "").startswith("blob:")]
-    box = max((i.bounding_box() for i in imgs), key=lambda b: b["width"] * b["height"])
-    return screenshot_array(page, box).astype(float)
+    """The image the robot camera panel shows: the page's largest blob <img> (viser sends GUI
+    images as blobs), read back from the page (faster than a screenshot in software WebGL)."""
+    import cv2
+
+    data = page.evaluate("""async () => {
+        // viser revokes a frame's blob URL when the next frame arrives: retry with the newest.
+        for (let attempt = 0; attempt < 20; attempt++) {
+            const imgs = Array.from(document.querySelectorAll('img')).filter(i => i.src.startsWith('blob:'));
+            imgs.sort((a, b) => b.width * b.height - a.width * a.height);
+            try {
+                const bytes = new Uint8Array(await (await fetch(imgs[0].src)).arrayBuffer());
+                let s = ''; for (const x of bytes) s += String.fromCharCode(x);
+                return btoa(s);
+            } catch (e) {
+                await new Promise(r => setTimeout(r, 50));
+            }
+        }
+        throw new Error('could not read the camera panel image');
+    }""")
+    import base64
+
+    jpeg = np.frombuffer(base64.b64decode(data), np.uint8)
+    return cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB).astype(float)
 
 
 @pytest.fixture(scope="module")
@@ -284,6 +303,11 @@ def test_ui_in_a_real_browser(browser_ui):
     poll(lambda: sim_time(page) > t_paused + 0.3, 30, "sim time to run again after Resume")
 
     log("pause/resume checked")
+    # A second tab starts loading now (checked at the end: its closing changes nothing here).
+    page2 = context.new_page()
+    page2.set_viewport_size({"width": 480, "height": 320})
+    page2.goto(ui.url, wait_until="commit")
+
     # Settle: the gaze is converged before the drag.
     poll(lambda: ui.snapshot().gaze_state == "converged", 60, "the initial gaze to converge")
     image_before = camera_panel_image(page)
@@ -295,7 +319,7 @@ def test_ui_in_a_real_browser(browser_ui):
     direction = (tip - centre) / np.linalg.norm(tip - centre)
     page.mouse.move(*tip)
     page.mouse.down()
-    for step_px in (6, 40, 80):  # few, large moves: a software-rendered page handles each slowly
+    for step_px in (6, 80):  # start the drag, then one jump: the paper's marker step
         page.mouse.move(*(tip + direction * step_px))
     page.mouse.up()
     t_drag = ui.snapshot().t
@@ -330,9 +354,6 @@ def test_ui_in_a_real_browser(browser_ui):
 
     log(f"camera panel changed by {np.abs(image_after - image_before).mean():.1f} on average")
     # --- a second tab closing, and garbage from a client, change nothing for this tab.
-    page2 = context.new_page()
-    page2.set_viewport_size({"width": 480, "height": 320})
-    page2.goto(ui.url)
     poll(lambda: len(app.server.get_clients()) >= 2, 30, "the second tab to connect")
     page2.close()
     poll(lambda: len(app.server.get_clients()) == 1, 30, "the second tab to disconnect")
@@ -361,7 +382,7 @@ def _send_garbage(ui) -> None:
     with connect(f"ws://127.0.0.1:{ui.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
         ws.send(b"\x00\xffnot msgpack at all")
         try:
-            ws.recv(timeout=2)  # viser drops this connection (only this one)
+            ws.recv(timeout=1)  # viser drops this connection (only this one)
         except Exception:
             pass
     with connect(f"ws://127.0.0.1:{ui.port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:

@@ -75,9 +75,9 @@ PUSH_MAX_N = 300.0
 PUSH_DURATION_S = 0.2
 FORCE_ARROW_M_PER_N = 0.002
 NOT_CONVERGING_AFTER_S = 1.5  # after a target move, an error that stopped shrinking for this long
-INITIAL_CAMERA_POSITION = (2.75, -2.05, 1.5)  # the browser's initial view (tests project with it)
-INITIAL_CAMERA_LOOK_AT = (0.55, -0.05, 0.72)
-INITIAL_CAMERA_FOV_RAD = math.radians(45.0)
+INITIAL_CAMERA_POSITION = (3.7, -0.25, 1.6)  # the browser's initial view (tests project with it)
+INITIAL_CAMERA_LOOK_AT = (0.7, 0.5, 0.8)
+INITIAL_CAMERA_FOV_RAD = math.radians(50.0)
 
 # Gains the UI may set: (k range, damping ratio range, weight range).
 GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.0, 3.0), "w": (0.0, 3000.0)}
@@ -502,15 +502,26 @@ class RealTimeRunner:
         s.image_points = [(float(m.u_px), float(m.v_px), "green", name)
                           for name, m in measurements.items()
                           if name != "target" and m is not None and m.detected]
-        fov = getattr(loop, "fov", None)
-        if fov is not None:
+        # The visibility constraints (paper Sec. III): their margins, and the occluder's edge
+        # points where the controller's model projects them (in the image, they are about to
+        # be pushed out).
+        bounds = [b for b in (getattr(loop, "fov", None), getattr(loop, "occlusion", None)) if b is not None]
+        if bounds:
             W, H = loop.camera.width, loop.camera.height
 
             def inset(d):
                 return (d, d, W - 1 - d, H - 1 - d)
 
-            s.bounds_px = {"image": inset(0.0), "safety": inset(fov.safety_px),
-                           "interactive": inset(fov.interactive_px), "active": bool(np.any(fov.active))}
+            b = bounds[0]
+            s.bounds_px = {"image": inset(0.0), "safety": inset(b.safety_px), "interactive": inset(b.interactive_px),
+                           "active": any(bool(np.any(c.active)) for c in bounds)}
+        occlusion = getattr(loop, "occlusion", None)
+        if occlusion is not None:
+            for x, y, Z in np.asarray(occlusion.projected, dtype=float):
+                if np.isfinite(x) and np.isfinite(y) and Z > 0:
+                    u, v = (float(c) for c in loop.camera.normalized_to_pixel(x, y))
+                    if -0.5 <= u <= loop.camera.width - 0.5 and -0.5 <= v <= loop.camera.height - 0.5:
+                        s.image_points.append((u, v, "magenta", ""))
 
     def _snap_gaze(self, loop, s: Snapshot) -> None:
         if loop.gaze is not None:
@@ -929,6 +940,10 @@ class App:
 
         scene, gui = server.scene, server.gui
         scene.configure_environment_map(hdri=None)  # the HDRI freezes software WebGL for seconds
+        # Without the environment map only the directional lights remain: faces turned away from
+        # them (the wall) render black. A hemisphere light gives every face some light.
+        scene.add_light_hemisphere("/hemisphere_light", sky_color=(255, 255, 255), ground_color=(150, 150, 150),
+                                   intensity=1.2)
         scene.set_up_direction("+z")
         server.initial_camera.position = INITIAL_CAMERA_POSITION
         server.initial_camera.look_at = INITIAL_CAMERA_LOOK_AT
@@ -977,7 +992,7 @@ class App:
         self.forces = scene.add_arrows("/contact_forces", np.zeros((1, 2, 3)), (40, 90, 255),
                                        shaft_radius=0.004, head_radius=0.010, head_length=0.025, visible=False)
         self.gaze_line = scene.add_line_segments("/gaze_line", np.zeros((1, 2, 3)), (230, 20, 20),
-                                                 thickness=1.5, thickness_units="screen", visible=False)
+                                                 thickness=2.0, thickness_units="screen", visible=False)
 
         # ---------------------------------------------------------------- left panel: camera, plot, status
         panel = gui.add_panel()
@@ -1061,6 +1076,7 @@ class App:
         self._object_handles: list = []
         self._stop = threading.Event()
         self.scene_update_s: deque[float] = deque(maxlen=300)
+        self.updates = {"scene": 0, "image": 0, "status": 0}  # counts (rates for tests/measurements)
         self._thread = threading.Thread(target=self._stream, name="vsdemo-stream", daemon=True)
 
     # ------------------------------------------------------------------ callbacks (write commands only)
@@ -1198,10 +1214,12 @@ class App:
         now = time.perf_counter()
         if s.seq != self._last_scene_seq:
             self._last_scene_seq = s.seq
+            self._sample_plot(s)
             t0 = time.perf_counter()
             with self.server.atomic():
                 self._update_scene(s)
             self.scene_update_s.append(time.perf_counter() - t0)
+            self.updates["scene"] += 1
         if now - self._last_image_t >= 1.0 / IMAGE_HZ:
             self._last_image_t = now
             self._update_image(s)
@@ -1209,6 +1227,7 @@ class App:
             self._last_status = now
             with self.server.atomic():
                 self._update_status(s)
+            self.updates["status"] += 1
 
     def _update_scene_objects(self, s: Snapshot) -> None:
         for handle in self._object_handles:
@@ -1295,9 +1314,10 @@ class App:
             return
         self._last_frame = s.frame
         self.image.image = camera_panel_image(s)
+        self.updates["image"] += 1
 
-    def _update_status(self, s: Snapshot) -> None:
-        # Gaze error plot (the snapshot stream samples it at ~40 Hz wall).
+    def _sample_plot(self, s: Snapshot) -> None:
+        """One gaze error sample per new snapshot (up to SCENE_HZ); plotted at STATUS_HZ."""
         hist = self._plot_hist
         if s.t < self._plot_last_t - 1e-9:  # a reset: start over
             hist.clear()
@@ -1307,8 +1327,14 @@ class App:
             self._plot_last_t = s.t
         while hist and hist[0][0] < s.t - PLOT_WINDOW_S:
             hist.popleft()
-        if len(hist) >= 2:
-            a = np.array(hist, dtype=float)
+
+    def _update_status(self, s: Snapshot) -> None:
+        hist = self._plot_hist
+        # Samples without a measurement (target not seen) are left out: uPlot bridges the gap (a
+        # NaN at the start of the window would break its auto range); the status says "not visible".
+        valid = [h for h in hist if math.isfinite(h[1]) and math.isfinite(h[2])]
+        if len(valid) >= 2:
+            a = np.array(valid, dtype=float)
             self.plot.data = (a[:, 0], a[:, 1], a[:, 2])
         tasks = tuple(t for t in GAIN_TASKS if t in s.gains)  # the tasks this scenario has
         if tasks and tuple(self.gain_task.options) != tasks and s.status != "building":
@@ -1342,7 +1368,8 @@ class App:
 
     def _update_alert(self, s: Snapshot) -> None:
         if s.status == "error":
-            text = f"⛔ **{s.error}**"
+            fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
+            text = f"⛔ **{fell}{s.error}**"
         elif s.status == "building":
             text = "⏳ **Building the scenario...**"
         elif s.fell:
@@ -1423,14 +1450,16 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
         return 2
     import viser
 
-    sim = ProcessBackend(cfg) if backend == "process" else ThreadBackend(cfg)
-    sim.start()
-    server = None
-    app = None
-    previous = None
+    sim = server = app = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+        # Ctrl-C and SIGTERM end the UI cleanly (KeyboardInterrupt below), also when the shell
+        # started it with SIGINT ignored (a background job of a non-interactive shell).
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, signal.default_int_handler)
     try:
+        sim = ProcessBackend(cfg) if backend == "process" else ThreadBackend(cfg)
+        sim.start()
         server = viser.ViserServer(host=host, port=port, verbose=False)
         if server.get_port() != port:  # lost a race for the port
             print(f"error: cannot serve the UI on {host}:{port}: the port is in use; choose another "
@@ -1439,8 +1468,9 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
         app = App(server, sim, cfg)
         app.start()
         shown = "localhost" if host in ("127.0.0.1", "::1") else host
-        print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in a {sim.name}; "
-              "Ctrl-C to quit)", flush=True)
+        where = "a child process" if sim.name == "process" else "a thread"
+        print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in {where}; Ctrl-C to quit)",
+              flush=True)
         if ready is not None:
             ready(app)
         while sim.alive():
@@ -1455,11 +1485,12 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
     finally:
         if app is not None:
             app.stop()
-        sim.stop()
+        if sim is not None:
+            sim.stop()
         if server is not None:
             server.stop()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def main(argv: list[str] | None = None) -> int:
