@@ -86,7 +86,7 @@ class ImageBoundsBase:
         dt = self.dt
         L = np.zeros((len(x), 2, 6))
         Ldot_v = np.zeros((len(x), 2))
-        ok = valid & np.isfinite(Z) & (Z > 0)
+        ok = valid & np.isfinite(x) & np.isfinite(y) & np.isfinite(Z) & (Z > 0)
         for i in np.nonzero(ok)[0]:
             L[i] = point_interaction_matrix(x[i], y[i], Z[i])
             if self.use_Le_dot:

@@ -41,7 +41,8 @@ class ImagePointTask(VisualTask):
         self._set_visible(estimate.visible)
 
     def has_feature(self) -> bool:
-        return bool(np.isfinite(self.feature.Z) and self.feature.Z > 0)
+        f = self.feature  # a point predicted to infinity (e.g. after a fall) is no feature
+        return bool(np.isfinite([f.x, f.y, f.Z]).all() and f.Z > 0)
 
     def error(self, state: RobotState | None = None) -> np.ndarray:
         f = self.feature
