@@ -13,7 +13,6 @@ back to holding the posture with damping and the failure is counted.
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,14 +63,46 @@ class TickTiming:
         return self.model_s + self.assembly_s + self.solve_s
 
 
+class TimingHistory:
+    """The last ``capacity`` tick timings in a preallocated ring: memory stays flat however long
+    the run (a list of objects grew ~2.4 MB per simulated minute in the soak)."""
+
+    def __init__(self, capacity: int = TIMING_HISTORY):
+        self._rows = np.zeros((capacity, 3))  # model, assembly, solve [s]
+        self._count = 0
+
+    def append(self, t: TickTiming) -> None:
+        self._rows[self._count % len(self._rows)] = (t.model_s, t.assembly_s, t.solve_s)
+        self._count += 1
+
+    def __len__(self) -> int:
+        return min(self._count, len(self._rows))
+
+    def array(self) -> np.ndarray:
+        """(n, 3) timings in tick order, oldest first: model, assembly, solve [s]."""
+        n, cap = len(self), len(self._rows)
+        if self._count <= cap:
+            return self._rows[:n]
+        start = self._count % cap
+        return np.concatenate([self._rows[start:], self._rows[:start]])
+
+    def __getitem__(self, i: int) -> TickTiming:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        row = self._rows[(self._count + i if i < 0 else self._count - len(self) + i) % len(self._rows)]
+        return TickTiming(*row)
+
+    def __iter__(self):
+        return (TickTiming(*row) for row in self.array())
+
+
 @dataclass
 class ControllerStats:
     ticks: int = 0
     qp_failures: int = 0
     relaxed_ticks: int = 0      # ticks whose hard slacks had to be released (infeasible without)
     last_failure: str = ""
-    # The last TIMING_HISTORY ticks (bounded: a long run must not grow memory).
-    timings: deque[TickTiming] = field(default_factory=lambda: deque(maxlen=TIMING_HISTORY))
+    timings: TimingHistory = field(default_factory=TimingHistory)  # the last TIMING_HISTORY ticks
 
 
 class WholeBodyController:

@@ -80,16 +80,15 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
 
 
 def _timing_fields(loop: ClosedLoop) -> dict:
-    timings = loop.controller.stats.timings
-    total_ms = np.array([t.total_s for t in timings]) * 1e3 if timings else np.zeros(1)
+    ms = loop.controller.stats.timings.array() * 1e3
+    if not len(ms):
+        ms = np.zeros((1, 3))
+    total = ms.sum(axis=1)
     return {
         "wall_time_s": loop.wall_time_s,
         "realtime_factor": loop.t / loop.wall_time_s if loop.wall_time_s > 0 else 0.0,
-        "tick_ms": {"median": float(np.median(total_ms)), "p99": float(np.percentile(total_ms, 99))},
-        "tick_split_ms": {
-            part: float(np.median([getattr(t, part + "_s") for t in timings]) * 1e3) if timings else 0.0
-            for part in ("model", "assembly", "solve")
-        },
+        "tick_ms": {"median": float(np.median(total)), "p99": float(np.percentile(total, 99))},
+        "tick_split_ms": {part: float(np.median(ms[:, i])) for i, part in enumerate(("model", "assembly", "solve"))},
     }
 
 

@@ -562,8 +562,7 @@ class RealTimeRunner:
         if timings:  # median of the last 200 ticks (one tick's value jumps with the machine's load)
             recent = [timings[-i].total_s for i in range(1, min(len(timings), 200) + 1)]
             s.controller_ms = float(np.median(recent)) * 1e3
-            if isinstance(timings, list) and len(timings) > 2000:  # a UI session runs for hours
-                del timings[:-1000]
+            # (the history is a bounded ring: a UI session may run for hours)
         s.qp_failures = stats.qp_failures
 
     def _publish_now(self, status: str | None = None) -> None:
