@@ -3,6 +3,8 @@ shared by every test that asserts on it (closed-loop runs are the expensive part
 
 from __future__ import annotations
 
+import numpy as np
+import pinocchio as pin
 import pytest
 
 from vsdemo.config import load_run_config
@@ -16,6 +18,19 @@ SUBSTEPS = {"torque": 1, "position": 5}
 @pytest.fixture(scope="session")
 def robot():
     return load_robot("jvrc1")
+
+
+def random_motion(robot, seed: int, q_scale: float, v_scale: float, a_scale: float):
+    """(q, v, q̈, RobotState at (q, v)): half-sitting perturbed by q_scale, random v and q̈."""
+    from vsdemo.state import RobotState
+
+    rng = np.random.default_rng(seed)
+    q = pin.integrate(robot.model, robot.neutral_half_sitting(), q_scale * rng.standard_normal(robot.nv))
+    v = v_scale * rng.standard_normal(robot.nv)
+    a = a_scale * rng.standard_normal(robot.nv)
+    state = RobotState(robot)
+    state.update(q, v)
+    return q, v, a, state
 
 
 _runs: dict[tuple, dict] = {}

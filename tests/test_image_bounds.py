@@ -5,6 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from conftest import random_motion
 from vsdemo.camera import PinholeCamera, points_in_camera
 from vsdemo.constraints.image_bounds import INF, FieldOfView, OcclusionAvoidance, avoidance_bound
 from vsdemo.state import RobotState
@@ -35,13 +36,7 @@ def test_nan_feature_is_inactive():
 
 @pytest.fixture(scope="module")
 def moving_state(robot):
-    rng = np.random.default_rng(3)
-    q = pin.integrate(robot.model, robot.neutral_half_sitting(), 0.05 * rng.standard_normal(robot.nv))
-    v = 0.4 * rng.standard_normal(robot.nv)
-    a = 3.0 * rng.standard_normal(robot.nv)
-    state = RobotState(robot)
-    state.update(q, v)
-    return q, v, a, state
+    return random_motion(robot, 3, q_scale=0.05, v_scale=0.4, a_scale=3.0)
 
 
 def to_world(T, P_camera) -> np.ndarray:

@@ -5,6 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from conftest import random_motion
 from vsdemo.features import (
     point_feature_rates,
     point_interaction_matrix,
@@ -23,12 +24,7 @@ H2 = 1e-4  # second-difference step [s]
 @pytest.fixture(scope="module")
 def sample(robot):
     """Half-sitting, perturbed, with random v and q̈; a world point in front of the camera."""
-    rng = np.random.default_rng(7)
-    q = pin.integrate(robot.model, robot.neutral_half_sitting(), 0.1 * rng.standard_normal(robot.nv))
-    v = 0.5 * rng.standard_normal(robot.nv)
-    a = 2.0 * rng.standard_normal(robot.nv)
-    state = RobotState(robot)
-    state.update(q, v)
+    q, v, a, state = random_motion(robot, 7, q_scale=0.1, v_scale=0.5, a_scale=2.0)
     T_wc = state.placement(robot.camera_frame_id)
     point_world = T_wc.act(np.array([0.15, -0.1, 1.3]))
     return q, v, a, state, point_world
