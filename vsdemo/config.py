@@ -508,7 +508,12 @@ def load_run_config(
     config_file: Path | None = None,
     assignments: list[str] | None = None,
 ) -> RunConfig:
-    cfg = build(RunConfig, resolve_run_data(scenario, config_file, assignments))
+    return config_from_data(resolve_run_data(scenario, config_file, assignments))
+
+
+def config_from_data(data: dict) -> RunConfig:
+    """A checked RunConfig from complete raw data (e.g. ``to_plain`` of a config, modified)."""
+    cfg = build(RunConfig, data)
     _check_relations(cfg)
     return cfg
 

@@ -92,28 +92,73 @@ def _timing_fields(loop: ClosedLoop) -> dict:
     }
 
 
+class RecordedRun:
+    """The outputs of one run as it goes: the log every tick (and videos), then summary.json,
+    the figures and the last camera frame. Used by :func:`run_headless` and by the UI's record
+    button (vsdemo/ui/recording.py), so both write the same folder."""
+
+    def __init__(self, loop: ClosedLoop, out_dir: Path | None, video: bool = False):
+        self.loop = loop
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.scenario = make_scenario(loop)
+        if self.out_dir is not None:
+            write_config(self.out_dir, loop.cfg)  # first thing: a killed run still says what it was
+        self.recorder = Recorder(loop, self.scenario, self.out_dir)
+        self.videos = None
+        if video and self.out_dir is not None:
+            from .filming import RunVideos
+
+            self.videos = RunVideos(loop, self.out_dir)
+
+    def after_tick(self) -> None:
+        self.recorder.after_tick()
+        if self.videos is not None:
+            self.videos.after_tick()
+
+    def finish(self, complete: bool, reason: str, cfg: RunConfig | None = None) -> dict:
+        """Close the log and write the summary and figures; ``cfg``: the config to save and to
+        compute the metrics with, when it differs from the loop's (a UI session's script)."""
+        loop = self.loop
+        cfg = cfg or loop.cfg
+        self.recorder.close()
+        if self.videos is not None:
+            self.videos.close()
+        log = self.recorder.log()
+        run = {
+            "complete": complete,
+            "stopped_reason": reason,
+            "fall_reason": loop.monitor.fall.reason,
+            "fall_time_s": loop.monitor.fall.t,
+            "final_joint_angles_rad": dict(zip(loop.robot.joint_names, map(float, loop.sim.read_state().q[7:]))),
+            **_timing_fields(loop),
+        }
+        summary = summarize(cfg, log, run)
+        failures = self.scenario.success_failures(summary) if log else ["nothing recorded"]
+        summary["success"] = {"passed": not failures, "failures": failures}
+        out = self.out_dir
+        if out is not None:
+            if cfg is not loop.cfg:
+                write_config(out, cfg)
+            write_json_atomic(out / "summary.json", summary)
+            if log:
+                scenario_class(cfg).plots(log, cfg, out)
+            if loop.perception is not None and loop.perception.last_image is not None:
+                _save_camera_frame(loop, out / "camera_frame.png")
+        return summary
+
+
 def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: bool = True,
                  video: bool = False) -> dict:
     """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there."""
     loop = ClosedLoop(cfg)
-    scenario = make_scenario(loop)
-    if out_dir is not None:
-        write_config(out_dir, cfg)
-    recorder = Recorder(loop, scenario, out_dir)
-    videos = None
-    if video and out_dir is not None:
-        from .filming import RunVideos
-
-        videos = RunVideos(loop, out_dir)
+    recording = RecordedRun(loop, out_dir, video)
     n_ticks = round(cfg.duration_s / cfg.sim.dt_control_s)
     progress = Progress(cfg.duration_s, show_progress)
     complete, reason = False, ""
     try:
         while loop.tick < n_ticks:
             loop.step()
-            recorder.after_tick()
-            if videos is not None:
-                videos.after_tick()
+            recording.after_tick()
             progress.update(loop.t)
             if loop.monitor.fall.fell:
                 reason = "fell"
@@ -125,27 +170,7 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
     finally:
         progress.update(loop.t, force=True)
         progress.close()
-        recorder.close()
-        if videos is not None:
-            videos.close()
-        log = recorder.log()
-        run = {
-            "complete": complete,
-            "stopped_reason": reason,
-            "fall_reason": loop.monitor.fall.reason,
-            "fall_time_s": loop.monitor.fall.t,
-            "final_joint_angles_rad": dict(zip(loop.robot.joint_names, map(float, loop.sim.read_state().q[7:]))),
-            **_timing_fields(loop),
-        }
-        summary = summarize(cfg, log, run)
-        failures = scenario.success_failures(summary) if log else ["nothing recorded"]
-        summary["success"] = {"passed": not failures, "failures": failures}
-        if out_dir is not None:
-            write_json_atomic(Path(out_dir) / "summary.json", summary)
-            if log:
-                scenario_class(cfg).plots(log, cfg, out_dir)
-            if loop.perception is not None and loop.perception.last_image is not None:
-                _save_camera_frame(loop, Path(out_dir) / "camera_frame.png")
+        summary = recording.finish(complete, reason)
         loop.close()
     return summary
 

@@ -44,6 +44,11 @@ def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> 
     return PointEstimate(X / Z, Y / Z, Z, visible=True)
 
 
+def hand_goal_pose(position_m, rpy_rad) -> pin.SE3:
+    """The PBVS goal frame d of a config goal (hand.goals: position, roll-pitch-yaw)."""
+    return pin.SE3(pin.rpy.rpyToMatrix(*rpy_rad), np.array(position_m, dtype=float))
+
+
 @dataclass
 class FallStatus:
     fell: bool = False
@@ -179,9 +184,7 @@ class ClosedLoop:
                 raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {h.hand!r}")
             self.hand_frame_id = robot.hand_frame_ids[h.hand]
             self._hand_link = self.sim.link_index[robot.cfg.hands[h.hand]]
-            self.hand_goals = [
-                (g.t_s, pin.SE3(pin.rpy.rpyToMatrix(*g.rpy_rad), np.array(g.position_m))) for g in h.goals
-            ]
+            self.hand_goals = [(g.t_s, hand_goal_pose(g.position_m, g.rpy_rad)) for g in h.goals]
             self.hand = PoseTask(
                 "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
                 robot.nv, h.use_Le_dot, h.fade_s, self.dt,
@@ -296,7 +299,7 @@ class ClosedLoop:
 
         q, base = read_render_state(self.sim.client, self.sim.body, self._render_joint_ids)
         k = self._frames_submitted
-        self.renderer.submit(k, q, base, {"target": self.sim.target_position()} if self.target_script else None,
+        self.renderer.submit(k, q, base, {"target": self.sim.target_position()} if self.cfg.target.enabled else None,
                              self.true_camera_placement().homogeneous)
         self._frames_submitted += 1
         previous, self._pending = self._pending, (k, self.t, pin.SE3(T_world_camera_model),

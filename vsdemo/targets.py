@@ -37,7 +37,7 @@ class TargetScript:
                 break
             goal = np.asarray(move.position_m, dtype=float)
             s = 1.0 if move.duration_s <= 0 else (t - move.t_s) / move.duration_s
-            p = p + min_jerk(s) * (goal - p)
+            p = goal if s >= 1.0 else p + min_jerk(s) * (goal - p)  # exactly the goal once reached
         return p
 
     def move_times(self) -> list[float]:
