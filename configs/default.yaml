@@ -74,7 +74,7 @@ vision:
 target:                    # the red sphere the gaze follows (the paper's interactive marker)
   enabled: false
   radius_m: 0.05
-  start_m: [1.14, -0.03, 0.88]   # on the camera's optical axis, 1.2 m away, in half-sitting
+  start_m: [1.12, -0.03, 0.82]   # on the camera's optical axis, 1.2 m away, in half-sitting
   moves: []                # [{t_s, position_m: [x, y, z], duration_s}], duration 0 = a step
   hidden_intervals_s: []   # [[start, end], ...]: the target is hidden (moved out of sight)
 

@@ -342,7 +342,9 @@ def test_neutral_half_sitting_soles_flat_on_ground(robot):
         assert tilt <= 1e-9, (foot, tilt)
         corners_z.extend(data.oMf[c.frame_id].act(p)[2] for p in c.corners_in_frame)
     assert abs(min(corners_z)) <= 1e-12
-    assert max(corners_z) <= 1e-9  # flat and symmetric: both soles on the ground, every corner
+    # Both soles flat, the lower on the ground; mc_rtc's stance is slightly asymmetric in hip
+    # roll (-0.01 vs 0.02 rad), which leaves the other sole 0.1 mm above it.
+    assert max(corners_z) <= 2e-4
     assert np.all(q[:2] == 0.0) and np.allclose(q[3:7], [0, 0, 0, 1])
     assert np.all(q[7:] >= robot.q_lower) and np.all(q[7:] <= robot.q_upper)
     # The posture is the configured one except for the ankle corrections (~1 deg).

@@ -30,25 +30,27 @@ sole:
   thickness_m: 0.02
   center_in_ankle_m: [0.03, 0.0, -0.1107]   # centre of the sole's BOTTOM face, ankle link frame
 
-# Half-sitting, after mc_rtc's JVRC-1 module (degrees there, radians here). The ankle roll and
-# pitch are then corrected at load so that both soles are flat (this posture leaves them ~1 deg off).
+# Half-sitting: mc_rtc's JVRC-1 module (src/mc_robots/jvrc1.cpp, its stance, in radians). The
+# ankle roll and pitch are then corrected at load so that both soles are flat (this posture
+# leaves them ~1 deg off). Joints not listed are 0.
 half_sitting:
-  R_HIP_P: -0.6632      # -38 deg
-  R_HIP_R: -0.0175      #  -1 deg
-  R_KNEE: 1.2566        #  72 deg
-  R_ANKLE_R: -0.0175
-  R_ANKLE_P: -0.5760    # -33 deg
-  L_HIP_P: -0.6632
-  L_HIP_R: 0.0175
-  L_KNEE: 1.2566
-  L_ANKLE_R: 0.0175
-  L_ANKLE_P: -0.5760
-  R_SHOULDER_P: -0.0524 #  -3 deg
-  R_SHOULDER_R: -0.1745 # -10 deg
-  R_ELBOW_P: -0.5236    # -30 deg
-  L_SHOULDER_P: -0.0524
-  L_SHOULDER_R: 0.1745
-  L_ELBOW_P: -0.5236
+  R_HIP_P: -0.38
+  R_HIP_R: -0.01
+  R_KNEE: 0.72
+  R_ANKLE_R: -0.01
+  R_ANKLE_P: -0.33
+  L_HIP_P: -0.38
+  L_HIP_R: 0.02
+  L_KNEE: 0.72
+  L_ANKLE_R: -0.02
+  L_ANKLE_P: -0.33
+  WAIST_P: 0.13
+  R_SHOULDER_P: -0.052
+  R_SHOULDER_R: -0.17
+  R_ELBOW_P: -0.52
+  L_SHOULDER_P: -0.052
+  L_SHOULDER_R: 0.17
+  L_ELBOW_P: -0.52
 flatten_feet_joints:                   # joints used to level each sole: [roll, pitch]
   left_foot: [L_ANKLE_R, L_ANKLE_P]
   right_foot: [R_ANKLE_R, R_ANKLE_P]
