@@ -7,8 +7,9 @@ moving objects); for each frame the parent sends the robot's exact PyBullet stat
 PyBullet holds it, every movable joint's angle), the moving objects' poses and the camera pose,
 and gets the rendered :class:`vsdemo.render.CameraImage` back through shared memory.
 
-Exactness: the child renders with :func:`vsdemo.render.render_camera` itself (same projection,
-same row-offset compensation, same depth conversion) on a world built in the same order, so its
+Exactness: the child renders with :class:`vsdemo.render.SceneRenderer`, as Simulation.render
+does (same projection, row-offset compensation, depth conversion, ground drawn in numpy, culled
+links), on a world built in the same order, so its
 images are bitwise IDENTICAL to the in-process render for the same state, RGB, depth and
 segmentation (same body uids) alike; tests/test_render_process.py checks it. That needs the
 exact state: the base pose of ``getBasePositionAndOrientation`` (PyBullet's inertial frame, NOT
@@ -52,7 +53,7 @@ import numpy as np
 import pybullet
 
 from vsdemo.camera import PinholeCamera
-from vsdemo.render import CameraImage, render_camera
+from vsdemo.render import CameraImage, SceneRenderer
 
 # vsdemo.sim.Simulation._make_ground's visual (a thin box; its collision is a plane). Kept equal
 # to it by hand; scene_from_simulation reads the real values from PyBullet instead.
@@ -268,8 +269,9 @@ def _views(buffer, base: int, fields) -> dict[str, np.ndarray]:
 # ----------------------------------------------------------------------------- the child
 
 
-def _build_world(client: int, scene: SceneDescription) -> tuple[int, dict[str, int]]:
-    """Create the scene's bodies in uid order; return the robot's uid and object name -> uid."""
+def _build_world(client: int, scene: SceneDescription) -> tuple[int, dict[str, int], int | None]:
+    """Create the scene's bodies in uid order; return the robot's uid, object name -> uid and the
+    ground's uid (None without a ground)."""
     items = []
     if scene.ground is not None:
         items.append((scene.ground_uid, "ground", scene.ground))
@@ -277,14 +279,14 @@ def _build_world(client: int, scene: SceneDescription) -> tuple[int, dict[str, i
     items.extend((o.body_uid, "object", o) for o in scene.objects)
     if all(uid is not None for uid, _, _ in items):
         items.sort(key=lambda item: item[0])
-    robot, uids = -1, {}
+    robot, uids, ground = -1, {}, None
     for expected_uid, what, spec in items:
         if what == "ground":
             collision = (pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=client)
                          if spec.collision_plane else -1)
             visual = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=list(spec.half_extents_m),
                                                 rgbaColor=list(spec.rgba), physicsClientId=client)
-            uid = pybullet.createMultiBody(0, collision, visual, basePosition=[0, 0, 0], physicsClientId=client)
+            uid = ground = pybullet.createMultiBody(0, collision, visual, basePosition=[0, 0, 0], physicsClientId=client)
         elif what == "robot":
             uid = robot = pybullet.loadURDF(scene.urdf_path, flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
                                             physicsClientId=client)
@@ -300,7 +302,7 @@ def _build_world(client: int, scene: SceneDescription) -> tuple[int, dict[str, i
             uids[spec.name] = uid
         if expected_uid is not None and uid != expected_uid:
             raise RuntimeError(f"render process: {what} got body uid {uid}, the parent's world has {expected_uid}")
-    return robot, uids
+    return robot, uids, ground
 
 
 def _child_main(conn, scene: SceneDescription, joint_names: list[str], shm_name: str | None, slots: int,
@@ -313,13 +315,14 @@ def _child_main(conn, scene: SceneDescription, joint_names: list[str], shm_name:
 
             cv2.setNumThreads(1)  # one core is the parent's
         client = pybullet.connect(pybullet.DIRECT)
-        robot, uids = _build_world(client, scene)
+        robot, uids, ground = _build_world(client, scene)
         joint_ids = joint_ids_by_name(client, robot, joint_names)
         # Movable joints not mirrored stay at 0 (nothing steps this world: they never move).
         for j in range(pybullet.getNumJoints(robot, physicsClientId=client)):
             if pybullet.getJointInfo(robot, j, physicsClientId=client)[2] != pybullet.JOINT_FIXED:
                 pybullet.resetJointState(robot, j, 0.0, 0.0, physicsClientId=client)
         moving_uids = [uids[name] for name in scene.moving_names]
+        renderer = SceneRenderer(client, ground, [robot])
         fields, frame_bytes = _layout(scene.camera)
         if shm_name is not None:
             shm = shared_memory.SharedMemory(name=shm_name)
@@ -351,7 +354,7 @@ def _child_main(conn, scene: SceneDescription, joint_names: list[str], shm_name:
                                                              physicsClientId=client)
             T = payload[7 + n + 7 * m :].reshape(4, 4)
             t1, c1 = time.perf_counter(), time.thread_time()
-            image = render_camera(client, scene.camera, T, shadow=scene.shadows)
+            image = renderer.render(scene.camera, T, shadow=scene.shadows)
             t2, c2 = time.perf_counter(), time.thread_time()
             measurements = {}
             for spec in detectors:

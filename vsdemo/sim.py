@@ -22,7 +22,7 @@ import pybullet
 
 from .camera import PinholeCamera
 from .config import RunConfig
-from .render import CameraImage, render_camera
+from .render import CameraImage, SceneRenderer
 from .robot import Robot
 from .vision import TARGET_RGBA
 
@@ -51,6 +51,7 @@ class Simulation:
             fixedTimeStep=self.dt / self.substeps, numSolverIterations=cfg.sim.solver_iterations
         )
         self.ground = self._make_ground()
+        self._renderer: SceneRenderer | None = None
         base_pos, base_quat = q0[:3], q0[3:7]
         self.body = p.loadURDF(
             str(robot.urdf_path),
@@ -228,7 +229,11 @@ class Simulation:
         return self.body_position(self.target)
 
     def render(self, camera: PinholeCamera, T_world_camera: pin.SE3, shadows: bool = False) -> CameraImage:
-        return render_camera(self.client, camera, T_world_camera.homogeneous, shadow=shadows)
+        """The image render_camera gives, made cheaper (vsdemo.render.SceneRenderer: the ground
+        drawn in numpy, the robot's links outside the view skipped)."""
+        if self._renderer is None:  # built at the first frame: runs without a camera never pay for it
+            self._renderer = SceneRenderer(self.client, self.ground, [self.body])
+        return self._renderer.render(camera, T_world_camera.homogeneous, shadow=shadows)
 
     # ------------------------------------------------------------------ actuation
 
