@@ -5,7 +5,8 @@
 All in one run, on the ``gaze_occlusion`` scene seen from the robot's head camera
 (ClosedLoop(load_run_config("gaze_occlusion")): ground, robot, target, wall):
 
-1. render:    the in-process render (vsdemo.render.render_camera) at 320x240 and 160x120, and the
+1. render:    the in-process render (Simulation.render, and TinyRenderer drawing everything) at
+              320x240 and 160x120, and the
               OpenCV target detection on those images;
 2. overhead:  the render process (vsdemo.render_process.RenderProcess): start-up, what the
               PARENT pays per frame (read the state, submit, collect a finished frame) for the
@@ -143,16 +144,23 @@ class Scene:
 
 
 def bench_render(scene: Scene, n: int) -> dict:
+    """render_ms: as the loop renders (Simulation.render: SceneRenderer); tinyrenderer_ms: the
+    same frame with TinyRenderer drawing everything (render_camera), interleaved."""
+    import pinocchio as pin
+
     from vsdemo.render import render_camera
 
     out = {}
     for res, camera in scene.cameras.items():
         detector = scene.detector(res)
-        render_s, render_cpu_s, detect_s, detect_cpu_s, detected = [], [], [], [], 0
+        render_s, render_cpu_s, detect_s, detect_cpu_s, detected, plain_s = [], [], [], [], 0, []
         for i in range(n):
             scene.set_time(12.0 * i / n)
+            t0 = time.perf_counter()
+            render_camera(scene.sim.client, camera, scene.T_world_camera)
+            plain_s.append(time.perf_counter() - t0)
             t0, c0 = time.perf_counter(), time.thread_time()
-            image = render_camera(scene.sim.client, camera, scene.T_world_camera)
+            image = scene.sim.render(camera, pin.SE3(scene.T_world_camera))
             t1, c1 = time.perf_counter(), time.thread_time()
             m = detector.detect(image.rgb, image.depth_m)
             t2, c2 = time.perf_counter(), time.thread_time()
@@ -161,7 +169,8 @@ def bench_render(scene: Scene, n: int) -> dict:
             detect_s.append(t2 - t1)
             detect_cpu_s.append(c2 - c1)
             detected += m.detected
-        out[res] = {"render_ms": _stats_ms(render_s), "render_cpu_ms": _stats_ms(render_cpu_s),
+        out[res] = {"render_ms": _stats_ms(render_s), "tinyrenderer_ms": _stats_ms(plain_s),
+                    "render_cpu_ms": _stats_ms(render_cpu_s),
                     "detect_ms": _stats_ms(detect_s), "detect_cpu_ms": _stats_ms(detect_cpu_s),
                     "target_detected_frames": f"{detected}/{n}"}
     return out
@@ -210,7 +219,8 @@ def bench_overhead(scene: Scene, n: int) -> dict:
 def run_pipeline(scene: Scene, work: Work, res: str, mode: str, detect_in: str, duration_s: float,
                  transport: str = "shm", paced: bool = False) -> dict:
     """One synthetic run; mode "serial" or "lockstep"; detect_in "parent" or "child"."""
-    from vsdemo.render import render_camera
+    import pinocchio as pin
+
     from vsdemo.render_process import DetectorSpec, RenderProcess
 
     camera = scene.cameras[res]
@@ -234,7 +244,7 @@ def run_pipeline(scene: Scene, work: Work, res: str, mode: str, detect_in: str, 
         due = t >= frames / CAMERA_HZ - 1e-9
         if due:
             if mode == "serial":
-                image = render_camera(scene.sim.client, camera, scene.T_world_camera)
+                image = scene.sim.render(camera, pin.SE3(scene.T_world_camera))
                 detections += detector.detect(image.rgb, image.depth_m).detected
             else:
                 rp.submit(frames, *scene.request())
@@ -312,9 +322,9 @@ class _InProcessRenderer:
         self.frames = {}
 
     def submit(self, k, q, base, moving, T):
-        from vsdemo.render import render_camera
+        import pinocchio as pin
 
-        self.frames[k] = render_camera(self.loop.sim.client, self.loop.camera, T, shadow=self.loop.cfg.camera.shadows)
+        self.frames[k] = self.loop.sim.render(self.loop.camera, pin.SE3(T), self.loop.cfg.camera.shadows)
 
     def result(self, k):
         return self.frames.pop(k)

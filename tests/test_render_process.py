@@ -9,11 +9,13 @@ import signal
 import time
 
 import numpy as np
+import pinocchio as pin
 import pybullet
 import pytest
 
 from vsdemo.config import load_run_config
 from vsdemo.loop import ClosedLoop
+from vsdemo.render import SceneRenderer, render_camera
 from vsdemo.render_process import (
     DetectorSpec,
     RenderProcess,
@@ -115,6 +117,39 @@ def test_child_image_is_bitwise_the_in_process_render(loop, renderer):
     assert np.count_nonzero(images[2].segmentation == sim.body) > 100
 
 
+def _assert_same_as_tinyrenderer(fast, plain, body):
+    """SceneRenderer's image against TinyRenderer drawing everything: RGB and segmentation equal
+    but for at most 2 pixels (the ground's cut at the far plane rounds differently), every pixel
+    of ``body`` equal, depth within 1e-4 (relative)."""
+    differ = (fast.rgb != plain.rgb).any(axis=2) | (fast.segmentation != plain.segmentation)
+    assert np.count_nonzero(differ) <= 2
+    assert not np.any(differ & (plain.segmentation == body))
+    assert np.allclose(fast.depth_m, plain.depth_m, rtol=1e-4, atol=0.0)
+
+
+def test_scene_renderer_draws_what_tinyrenderer_draws(loop):
+    """The ground drawn in numpy and the culled links change nothing that matters, the robot's
+    hand, fingers and marker dots in view or not; the world's colours are left as found."""
+    sim = loop.sim
+    fast = SceneRenderer(sim.client, sim.ground, [sim.body])
+    assert fast.ground is not None and fast.ground.body_uid == sim.ground
+    colours = [pybullet.getVisualShapeData(b, physicsClientId=sim.client) for b in (sim.ground, sim.body)]
+    robot_pixels = []
+    for seed in range(6):
+        _set_configuration(loop, seed)
+        T = loop.true_camera_placement()
+        if seed % 2:  # look around: other links enter and leave the view
+            T = T * pin.SE3(pin.rpy.rpyToMatrix(*np.random.default_rng(seed).uniform(-0.6, 0.6, 3)), np.zeros(3))
+        plain = render_camera(sim.client, loop.camera, T.homogeneous)
+        _assert_same_as_tinyrenderer(fast.render(loop.camera, T.homogeneous), plain, sim.body)
+        robot_pixels.append(np.count_nonzero(plain.segmentation == sim.body))
+    assert sum(n > 100 for n in robot_pixels) >= 4  # the robot in most of these views
+    assert [pybullet.getVisualShapeData(b, physicsClientId=sim.client) for b in (sim.ground, sim.body)] == colours
+    # With shadows TinyRenderer draws everything itself: bitwise its image.
+    _assert_identical(fast.render(loop.camera, T.homogeneous, shadow=True),
+                      render_camera(sim.client, loop.camera, T.homogeneous, shadow=True))
+
+
 def test_frames_come_back_in_order_and_queue_is_bounded(loop, renderer):
     requests = []
     T_world_camera = loop.true_camera_placement()
@@ -155,9 +190,7 @@ def _render_request_in_process(loop, request):
     for jid, angle in zip(joint_ids_by_name(sim.client, sim.body, names), q):
         pybullet.resetJointState(sim.body, jid, float(angle), physicsClientId=sim.client)
     sim.move_target(moving["target"])
-    from vsdemo.render import render_camera
-
-    return render_camera(sim.client, loop.camera, T, shadow=loop.cfg.camera.shadows)
+    return sim.render(loop.camera, pin.SE3(T), loop.cfg.camera.shadows)
 
 
 def test_pipe_transport_and_close_leave_nothing_behind(loop):

@@ -12,7 +12,7 @@ import pybullet
 import pytest
 
 from vsdemo.camera import PinholeCamera
-from vsdemo.render import render_camera
+from vsdemo.render import SceneRenderer, render_camera
 from vsdemo.vision import TARGET_HSV_HIGH, TARGET_HSV_LOW, TARGET_RGBA, ColorBlobDetector
 
 RADIUS_M = 0.05
@@ -59,7 +59,8 @@ def world():
     floor_shape = pybullet.createVisualShape(
         pybullet.GEOM_BOX, halfExtents=[10.0, 10.0, 0.01], rgbaColor=grey, physicsClientId=client
     )
-    pybullet.createMultiBody(0, baseVisualShapeIndex=floor_shape, basePosition=[0, 0, -0.01], physicsClientId=client)
+    floor = pybullet.createMultiBody(0, baseVisualShapeIndex=floor_shape, basePosition=[0, 0, -0.01],
+                                     physicsClientId=client)
     sphere_shape = pybullet.createVisualShape(
         pybullet.GEOM_SPHERE, radius=RADIUS_M, rgbaColor=TARGET_RGBA, physicsClientId=client
     )
@@ -68,7 +69,7 @@ def world():
         pybullet.GEOM_BOX, halfExtents=[0.15, 0.15, 0.15], rgbaColor=[0.2, 0.3, 0.8, 1.0], physicsClientId=client
     )
     box = pybullet.createMultiBody(0, baseVisualShapeIndex=box_shape, basePosition=[0, 0, -5], physicsClientId=client)
-    yield {"client": client, "sphere": sphere, "box": box}
+    yield {"client": client, "sphere": sphere, "box": box, "floor": floor}
     pybullet.disconnect(client)
 
 
@@ -205,9 +206,16 @@ def _sphere_positions_camera(camera):
             yield np.array([fu * (x_half - margin) * Z, fv * (y_half - margin) * Z, Z])
 
 
-def test_detection_matches_projection_and_depth(world, camera):
+@pytest.mark.parametrize("renderer", ["tinyrenderer", "scene_renderer"])
+def test_detection_matches_projection_and_depth(world, camera, renderer):
+    """Also with vsdemo.render.SceneRenderer (the floor drawn in numpy), as the loop renders."""
     _hide_box(world)
     detector = ColorBlobDetector(camera, RADIUS_M)
+    render = lambda: render_camera(world["client"], camera, T_WORLD_CAMERA)  # noqa: E731
+    if renderer == "scene_renderer":
+        scene = SceneRenderer(world["client"], world["floor"])
+        assert scene.ground is not None and scene.ground.height_m == pytest.approx(0.0)
+        render = lambda: scene.render(camera, T_WORLD_CAMERA)  # noqa: E731
     rng = np.random.default_rng(0)
     pixel_errors, depth_errors, size_errors = [], [], []
     for P_camera in _sphere_positions_camera(camera):
@@ -215,7 +223,7 @@ def test_detection_matches_projection_and_depth(world, camera):
         assert P_world[2] > RADIUS_M  # above the floor
         # random orientations: PyBullet's sphere mesh is not perfectly symmetric
         _place(world, world["sphere"], P_world, pybullet.getQuaternionFromEuler(rng.uniform(-math.pi, math.pi, 3)))
-        image = render_camera(world["client"], camera, T_WORLD_CAMERA)
+        image = render()
         m = detector.detect(image.rgb, image.depth_m)
         u, v = camera.project(P_camera)
         assert m.detected and not m.touches_border
