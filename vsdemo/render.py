@@ -215,7 +215,10 @@ def link_bounding_spheres(client_id: int, body: int, margin_m: float = 0.01) -> 
         elif geometry == pybullet.GEOM_BOX:
             center, radius = np.zeros(3), 0.5 * float(np.linalg.norm(dims))
         elif geometry == pybullet.GEOM_MESH and filename:
-            vertices = _mesh_vertices(filename.decode()) * np.asarray(dims, dtype=float)
+            try:
+                vertices = _mesh_vertices(filename.decode()) * np.asarray(dims, dtype=float)
+            except (ImportError, OSError, ValueError):  # no trimesh, or a file it cannot read: not culled
+                continue
             center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
             radius = float(np.max(np.linalg.norm(vertices - center, axis=1)))
         else:

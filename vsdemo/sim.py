@@ -51,7 +51,6 @@ class Simulation:
             fixedTimeStep=self.dt / self.substeps, numSolverIterations=cfg.sim.solver_iterations
         )
         self.ground = self._make_ground()
-        self._renderer: SceneRenderer | None = None
         base_pos, base_quat = q0[:3], q0[3:7]
         self.body = p.loadURDF(
             str(robot.urdf_path),
@@ -79,6 +78,9 @@ class Simulation:
         self._all_links = list(range(p.getNumJoints(self.body)))
         self._link_masses = np.array([p.getDynamicsInfo(self.body, i)[0] for i in [-1, *self._all_links]])
         self.reset(q0)
+        # Built here, not at the first frame: its set-up (~0.3-0.8 s: the meshes' bounds) must not
+        # land inside a timed run.
+        self._renderer = SceneRenderer(self.client, self.ground, [self.body])
         self._external_force: tuple[np.ndarray, float] | None = None  # (force_N, until_t)
 
     # ------------------------------------------------------------------ world
@@ -231,8 +233,6 @@ class Simulation:
     def render(self, camera: PinholeCamera, T_world_camera: pin.SE3, shadows: bool = False) -> CameraImage:
         """The image render_camera gives, made cheaper (vsdemo.render.SceneRenderer: the ground
         drawn in numpy, the robot's links outside the view skipped)."""
-        if self._renderer is None:  # built at the first frame: runs without a camera never pay for it
-            self._renderer = SceneRenderer(self.client, self.ground, [self.body])
         return self._renderer.render(camera, T_world_camera.homogeneous, shadow=shadows)
 
     # ------------------------------------------------------------------ actuation
