@@ -208,6 +208,30 @@ def sole_corners_and_a_point(robot, rng):
     return points
 
 
+def test_frame_quantities_are_computed_once_per_tick(robot, samples, frame_ids):
+    """The state caches each frame quantity until the next update: the same read-only array
+    within a tick, pinocchio's value, and refreshed (not stale) after update()."""
+    fid = frame_ids["camera"]
+    (q, v, _), (q2, v2, _) = samples[0], samples[1]
+    s = state_at(robot, q, v)
+    getters = {
+        "J": (s.jacobian, pin.getFrameJacobian),
+        "v": (s.twist, lambda m, d, f, r: pin.getFrameVelocity(m, d, f, r).vector),
+        "a": (s.spatial_drift, lambda m, d, f, r: pin.getFrameAcceleration(m, d, f, r).vector),
+    }
+    first = {}
+    for name, (cached, fresh) in getters.items():
+        value = cached(fid, LOCAL)
+        assert cached(fid, LOCAL) is value and not value.flags.writeable, name
+        np.testing.assert_array_equal(value, fresh(s.model, s.data, fid, LOCAL))
+        first[name] = value.copy()
+    s.update(q2, v2)
+    for name, (cached, fresh) in getters.items():
+        value = cached(fid, LOCAL)
+        np.testing.assert_array_equal(value, fresh(s.model, s.data, fid, LOCAL))
+        assert err(value, first[name]) > 1e-3, name  # the new tick's value, not the old one
+
+
 def test_point_jacobian_world(robot, samples):
     rng = np.random.default_rng(SEED + 1)
     for q, v, s in samples:

@@ -1,5 +1,10 @@
 """RobotState: the pinocchio quantities of one control tick, computed once, read-only after.
 
+Frame quantities (Jacobian, twist, drifts) are computed on first use and cached until the next
+:meth:`RobotState.update`: the camera frame's Jacobian and drift serve the gaze task and every
+image-bound row, each foot's Jacobian the contact rows, at one pinocchio call per tick each.
+Cached arrays are read-only (a caller writing into one would corrupt the others' terms).
+
 Conventions (pinocchio's): v = [base linear, base angular (both in the BASE frame), joints].
 A frame's Jacobian in the LOCAL frame maps v to the frame's twist [v; w] in its own frame; in
 LOCAL_WORLD_ALIGNED, to the velocity of its origin and its angular velocity, both in world axes.
@@ -30,25 +35,27 @@ class RobotState:
         self.v = np.zeros(nv)
         self._zero = np.zeros(nv)
         self.M = np.zeros((nv, nv))
-        self._lower = np.tril_indices(nv, -1)
+        self._lower = np.tri(nv, k=-1, dtype=bool)  # strictly lower triangle
         self.h = np.zeros(nv)
         self.com = np.zeros(3)
         self.com_velocity = np.zeros(3)
         self.com_drift = np.zeros(3)
         self.J_com = np.zeros((3, nv))
         self.t = 0.0
+        self._frames: dict[tuple, np.ndarray] = {}  # (quantity, frame, ref) -> this tick's value
 
     def update(self, q: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
         """All per-tick pinocchio work, in one place (eq. 6 terms for every task)."""
         model, data = self.model, self.data
         self.q, self.v, self.t = q, v, t
+        self._frames.clear()
         # Positions, velocities and drift accelerations (qdd = 0) of every joint.
         pin.forwardKinematics(model, data, q, v, self._zero)
         pin.updateFramePlacements(model, data)
         pin.computeJointJacobians(model, data, q)
         pin.crba(model, data, q)
         self.M[:] = data.M
-        self.M[self._lower] = self.M.T[self._lower]  # crba fills the upper triangle only
+        np.copyto(self.M, self.M.T, where=self._lower)  # crba fills the upper triangle only
         self.h[:] = pin.nonLinearEffects(model, data, q, v)
         # CoM with v and qdd = 0: position, velocity and drift acceleration.
         pin.centerOfMass(model, data, q, v, self._zero, False)
@@ -62,20 +69,32 @@ class RobotState:
     def placement(self, frame_id: int) -> pin.SE3:
         return self.data.oMf[frame_id]
 
+    def _frame(self, kind: str, frame_id: int, ref, compute) -> np.ndarray:
+        """This tick's value of a frame quantity, computed once (read-only array)."""
+        key = (kind, frame_id, ref)
+        value = self._frames.get(key)
+        if value is None:
+            value = compute(self.model, self.data, frame_id, ref)
+            if not isinstance(value, np.ndarray):
+                value = value.vector  # pin.Motion
+            value.flags.writeable = False
+            self._frames[key] = value
+        return value
+
     def jacobian(self, frame_id: int, ref=LOCAL) -> np.ndarray:
         """(6, nv) frame Jacobian, [linear; angular] rows."""
-        return pin.getFrameJacobian(self.model, self.data, frame_id, ref)
+        return self._frame("J", frame_id, ref, pin.getFrameJacobian)
 
     def twist(self, frame_id: int, ref=LOCAL) -> np.ndarray:
-        return pin.getFrameVelocity(self.model, self.data, frame_id, ref).vector
+        return self._frame("v", frame_id, ref, pin.getFrameVelocity)
 
     def spatial_drift(self, frame_id: int, ref=LOCAL) -> np.ndarray:
         """J̇ q̇ as pinocchio's spatial acceleration at qdd = 0 (eq. 8's Jp-dot qd)."""
-        return pin.getFrameAcceleration(self.model, self.data, frame_id, ref).vector
+        return self._frame("a", frame_id, ref, pin.getFrameAcceleration)
 
     def classical_drift(self, frame_id: int, ref=WORLD_ALIGNED) -> np.ndarray:
         """J̇ q̇ as the classical acceleration of the frame origin (includes ω × v)."""
-        return pin.getFrameClassicalAcceleration(self.model, self.data, frame_id, ref).vector
+        return self._frame("a_classical", frame_id, ref, pin.getFrameClassicalAcceleration)
 
     def point_jacobian_world(self, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
         """(3, nv) Jacobian of the world velocity of a point fixed in a frame."""
