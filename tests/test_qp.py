@@ -1,11 +1,15 @@
 """Each QP term, and the solution's consistency with the hard constraints."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from vsdemo.config import load_run_config
-from vsdemo.controller import WholeBodyController
+from vsdemo.controller import TickTiming, TimingHistory, WholeBodyController
 from vsdemo.qp import INF, Bounds, Constraint, NoSolution, Objective, QPLayout, make_solver
 
 
@@ -155,3 +159,29 @@ def test_failed_solve_falls_back_and_is_counted(robot, monkeypatch):
     np.testing.assert_allclose(cmd.qdd[6:], -ctrl.cfg.fallback_damping * 0.1)
     np.testing.assert_allclose(cmd.forces_N, ok.forces_N)  # the last valid forces
     assert np.all(np.abs(cmd.tau_Nm) <= robot.tau_max)
+
+
+RESIDENT_GROWTH = """
+import os, sys
+from vsdemo.controller import TimingHistory
+def resident():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+before = resident()
+history = TimingHistory(200_000)
+print(resident() - before)
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="needs Linux /proc")
+def test_timing_history_memory_is_committed_up_front():
+    """The ring's pages are resident from the start (np.zeros' would be committed only as the
+    ticks reach them: resident memory then grows for the first 1000 s of a run). A fresh
+    interpreter, so that the ring cannot reuse pages freed by earlier tests."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", RESIDENT_GROWTH], capture_output=True, text=True,
+                         cwd=root, check=True)
+    assert int(out.stdout.split()[-1]) >= 0.9 * 200_000 * 3 * 8, out.stdout
+    history = TimingHistory(4)
+    history.append(TickTiming(1e-4, 2e-4, 3e-4))
+    assert len(history) == 1 and history[-1].total_s == pytest.approx(6e-4)
