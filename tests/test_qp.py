@@ -161,6 +161,31 @@ def test_failed_solve_falls_back_and_is_counted(robot, monkeypatch):
     assert np.all(np.abs(cmd.tau_Nm) <= robot.tau_max)
 
 
+def test_daqp_eliminates_trailing_fixed_variables_exactly():
+    """x = [a, b, s] with s fixed by its bounds (lb = ub, a hard slack): DAQP gets the problem
+    on (a, b) only; the answer equals the one with s held by an equality row instead."""
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((3, 3))
+    H, g = M @ M.T + np.eye(3), rng.standard_normal(3)
+    row = np.array([[1.0, 2.0, -1.0]])
+    fixed = QPLayout(3, [("row", 1)])
+    p = fixed.problem
+    p.H[:], p.g[:], p.A[:] = H, g, row
+    p.l[:], p.u[:] = -INF, -3.0  # binds (unconstrained: row·x = −2.33)
+    p.lb[:], p.ub[:] = [-INF, -INF, 0.7], [INF, INF, 0.7]
+    x = make_solver("daqp", fixed).solve(p).x
+    by_row = QPLayout(3, [("row", 1), ("s", 1)])
+    q = by_row.problem
+    q.H[:], q.g[:] = H, g
+    q.A[:] = [row[0], [0.0, 0.0, 1.0]]
+    q.l[:], q.u[:] = [-INF, 0.7], [-3.0, 0.7]
+    q.is_equality[1] = True
+    x_ref = make_solver("daqp", by_row).solve(q).x
+    assert x[2] == 0.7
+    np.testing.assert_allclose(x, x_ref, atol=1e-12)
+    assert row[0] @ x == pytest.approx(-3.0)  # the row acts, through the eliminated s
+
+
 RESIDENT_GROWTH = """
 import os, sys
 from vsdemo.controller import TimingHistory
