@@ -138,3 +138,53 @@ def test_occluder_behind_camera_is_inactive(robot, moving_state):
 def test_bad_margins_refused():
     with pytest.raises(ValueError, match="interactive margin"):
         FieldOfView(CAMERA, 0, slice(0, 3), 1, DT, 30.0, 8.0, 0.003, 1e-4)
+
+
+def test_disabled_fov_lets_the_feature_cross_and_reenabling_restores_the_rows(robot):
+    """A gaze goal beyond the right border pulls a feature that is already in the interactive
+    zone: the FoV row holds it (A q̈ ≤ u); disabled, its rows are zero with infinite bounds and
+    the solution crosses the bound it had; enabled again, the rows come back and hold."""
+    from vsdemo.config import load_run_config
+    from vsdemo.controller import WholeBodyController
+    from vsdemo.perception import PointEstimate
+    from vsdemo.qp import INF as QP_INF
+    from vsdemo.tasks.ibvs import ImagePointTask
+
+    cfg = load_run_config("stand")
+    q0 = robot.neutral_half_sitting()
+    ctrl = WholeBodyController(robot, cfg.controller, DT, q0)
+    x = CAMERA.pixel_to_normalized(CAMERA.width - 15.0, 0)[0]  # 15 px from the border: interactive
+    gaze = ImagePointTask("gaze", robot.camera_frame_id, 400.0, 40.0, 1e4, ctrl.qdd_cols, robot.nv,
+                          (x + 0.3, 0.0), True, 0.0, DT)
+    gaze.set_feature(PointEstimate(x, 0.0, 1.5, visible=True))
+    ctrl.tasks.append(gaze)
+    fov = FieldOfView(CAMERA, robot.camera_frame_id, ctrl.qdd_cols, 1, DT, 8.0, 30.0, 0.003, 1e-4)
+    fov.set_points(np.array([x]), np.array([0.0]), np.array([1.5]), np.array([True]))
+    ctrl.add_constraint(fov, slack_weight=1e4, hard=True)
+    rows = None
+
+    def step():
+        nonlocal rows
+        ctrl.step(q0, np.zeros(robot.nv))
+        p, x_qp, active = ctrl.last_problem, ctrl.last_x, fov.active.copy()
+        rows = ctrl.layout.slices["fov"]
+        own = fov.constraint(ctrl.state)  # the rows as the constraint computes them
+        margin = own.upper[0] - own.A[0] @ x_qp[ctrl.qdd_cols]  # ≥ 0: the x-upper row holds
+        return p, margin, active
+
+    p, margin, active = step()
+    assert active[0] and p.u[rows][0] < QP_INF and margin > -1e-9
+    A_on, u_on = p.A[rows].copy(), p.u[rows].copy()
+
+    fov.enabled = False
+    p, margin, active = step()
+    assert not active.any()
+    assert np.all(p.A[rows, : robot.nv] == 0.0) and np.all(p.u[rows] == QP_INF) and np.all(p.l[rows] == -QP_INF)
+    assert margin < -1e-3  # without the rows, the gaze pulls the feature past its bound
+    assert p.A.shape[0] == ctrl.layout.m and np.all(p.A[rows, fov.slack_cols] == -np.eye(fov.rows))
+
+    fov.enabled = True
+    p, margin, _ = step()
+    np.testing.assert_allclose(p.A[rows], A_on, atol=1e-12)
+    np.testing.assert_allclose(p.u[rows], u_on)
+    assert margin > -1e-9

@@ -271,13 +271,14 @@ def test_orientation_task_jacobian_and_drift(robot, samples, frame_ids, frame):
     task = orientation_task(fid)  # kp = kd = 0: r = −drift exactly
     for q, v, s in samples:
         o = task.objective(s)
-        assert o.J.shape == (3, robot.nv)
+        J, r = o.J.copy(), o.r.copy()  # the task refreshes its objective in place on the next call
+        assert J.shape == (3, robot.nv)
         R_plus = oMf_at(robot, along(robot, q, v, H1), fid).rotation
         R_minus = oMf_at(robot, along(robot, q, v, -H1), fid).rotation
         omega_fd = pin.log3(R_plus @ R_minus.T) / (2 * H1)
-        assert err(o.J @ v, omega_fd) <= TOL1
+        assert err(J @ v, omega_fd) <= TOL1
         drift_fd = central(lambda t: task.objective(state_at(robot, along(robot, q, v, t), v)).J @ v)
-        assert err(-o.r, drift_fd) <= TOL1
+        assert err(-r, drift_fd) <= TOL1
         # TEETH: the LOCAL angular Jacobian gives ω in the frame's axes, not the world's.
         assert err(s.jacobian(fid, LOCAL)[3:] @ v, omega_fd) > TEETH * TOL1
         if frame != "base":  # the root's ω_world = R ω_base has zero drift along q(t): Ṙ ω_base = R (ω × ω)

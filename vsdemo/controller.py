@@ -8,6 +8,10 @@ added by the loop (:meth:`add_constraint`). Objectives,
 weighted (eq. 32): CoM, base orientation, posture, small regularizers; the weights follow eq. 33
 (see configs/default.yaml). A failed solve never raises out of :meth:`step`: the command falls
 back to holding the posture with damping and the failure is counted.
+
+Every row constraint and task has ``enabled``: a disabled task leaves the cost, a disabled row
+constraint is not computed and its rows are written as inactive (zero, infinite bounds; its
+slack columns and the QP layout stay), so it can be switched at run time.
 """
 
 from __future__ import annotations
@@ -208,7 +212,8 @@ class WholeBodyController:
         t0 = time.perf_counter()
         self.state.update(q, v, t)
         self.contacts.update(self.state)
-        self._timing = TickTiming(model_s=time.perf_counter() - t0)
+        self._timing.model_s = time.perf_counter() - t0
+        self._timing.assembly_s = self._timing.solve_s = 0.0
 
     def build_problem(self) -> QPProblem:
         """Tasks and constraints at the current model state -> the QP (no solver call)."""
@@ -217,7 +222,13 @@ class WholeBodyController:
         s = self.state
         self.force_regularization.set_loaded_points(self.contacts.loaded_points(), self.weight_N)
         objectives = [task.objective(s) for task in self.tasks if task.enabled and task.weight > 0]
-        rows = [k.constraint(s) for k in self.row_constraints]
+        rows = []
+        for k in self.row_constraints:
+            if k.enabled:
+                rows.append(k.constraint(s))
+            else:  # not computed; its rows written as inactive (zero, infinite bounds)
+                k.deactivate()
+                self.layout.write_inactive(k)
         bounds = [self.joint_limits.bounds(s), self.friction.bounds(), *self.slack_bounds]
         problem = self.layout.assemble(objectives, rows, bounds)
         self._timing.assembly_s = time.perf_counter() - t0

@@ -34,6 +34,7 @@ __all__ = [
     "point_depth_rate_row",
     "point_feature_rates",
     "point_interaction_matrix_rate",
+    "point_acceleration_terms",
     "translation_feature",
     "translation_interaction_matrix",
     "translation_interaction_matrix_rate",
@@ -143,6 +144,20 @@ def point_interaction_matrix_rate(x: float, y: float, Z: float,
         [0.0, Zdot * iZ2, (ydot * Z - y * Zdot) * iZ2,
          2.0 * y * ydot, -xdot * y - x * ydot, -xdot],
     ])
+
+
+def point_acceleration_terms(x: float, y: float, Z: float, v_camera, a_camera,
+                             use_Le_dot: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 8 for an image point: (Le, ė, drift) with ė = Le v and ë = Le (Jp q̈) + drift,
+    drift = Le J̇p q̇ + L̇e Jp q̇, from the camera twist v = Jp q̇ and its spatial drift
+    a = J̇p q̇ (both LOCAL). Without ``use_Le_dot`` the L̇e term is left out."""
+    Le = point_interaction_matrix(x, y, Z)                                    # eq. 17
+    e_dot = Le @ v_camera                                                     # eq. 7
+    drift = Le @ a_camera
+    if use_Le_dot:
+        Zdot = float(point_depth_rate_row(x, y, Z) @ v_camera)               # eq. 19
+        drift += point_interaction_matrix_rate(x, y, Z, e_dot[0], e_dot[1], Zdot) @ v_camera  # eq. 18
+    return Le, e_dot, drift
 
 
 # --------------------------------------------------------------- PBVS translation (20-22)

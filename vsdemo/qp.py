@@ -26,13 +26,18 @@ class NoSolution(RuntimeError):
 
 @dataclass
 class Objective:
-    """``weight/2 ‖J x[cols] − r‖²``."""
+    """``weight/2 ‖J x[cols] − r‖²``. ``identity``: J is the identity on ``cols`` (a regularizer,
+    the posture task), so H gets ``weight`` on its diagonal and no product is formed.
+
+    Tasks keep one Objective and refresh its arrays and weight in place every tick: it holds
+    the values of the last ``objective()`` call only (copy them to keep them)."""
 
     name: str
     J: np.ndarray
     r: np.ndarray
     weight: float
     cols: slice
+    identity: bool = False
 
 
 @dataclass
@@ -88,7 +93,11 @@ class QPProblem:
 
 
 class QPLayout:
-    """Fixed rows of the problem: the constraint names and sizes given at set-up, in order."""
+    """Fixed rows of the problem: the constraint names and sizes given at set-up, in order.
+
+    Fixed sparsity: a constraint's rows outside its ``cols`` (zeros, and −I on its slack
+    columns) are written once, at its first assembly; afterwards only ``A[rows, cols]`` and the
+    bounds are rewritten (constant constraints not at all)."""
 
     def __init__(self, n: int, rows: list[tuple[str, int]]):
         self.n = n
@@ -98,44 +107,64 @@ class QPLayout:
             self.slices[name] = slice(start, start + count)
             start += count
         self.m = start
-        self._written_constant: set[str] = set()
+        self._written: dict[str, tuple] = {}  # constraint name -> (cols, slack_cols, constant) written
         self.problem = QPProblem(
             H=np.zeros((n, n)), g=np.zeros(n), lb=np.full(n, -INF), ub=np.full(n, INF),
             A=np.zeros((self.m, n)), l=np.full(self.m, -INF), u=np.full(self.m, INF),
             is_equality=np.zeros(self.m, dtype=bool),
         )
+        self._H_diagonal = self.problem.H.reshape(-1)[:: n + 1]  # a writable view of H's diagonal
 
     def assemble(
         self, objectives: list[Objective], constraints: list[Constraint], bounds: list[Bounds]
     ) -> QPProblem:
         p = self.problem
-        p.H[:] = 0.0
-        p.g[:] = 0.0
-        for o in objectives:
-            Jw = o.weight * o.J
-            p.H[o.cols, o.cols] += Jw.T @ o.J
-            p.g[o.cols] -= Jw.T @ o.r
-        p.lb[:] = -INF
-        p.ub[:] = INF
+        p.H.fill(0.0)
+        p.g.fill(0.0)
+        for o in objectives:  # eq. 10: H += w JᵀJ, g −= w Jᵀr
+            if o.identity:
+                self._H_diagonal[o.cols] += o.weight
+                p.g[o.cols] -= o.weight * o.r
+            else:
+                Jw_T = o.J.T * o.weight
+                p.H[o.cols, o.cols] += Jw_T @ o.J
+                p.g[o.cols] -= Jw_T @ o.r
+        p.lb.fill(-INF)
+        p.ub.fill(INF)
         for b in bounds:
             np.maximum(p.lb[b.cols], b.lower, out=p.lb[b.cols])
             np.minimum(p.ub[b.cols], b.upper, out=p.ub[b.cols])
         for c in constraints:
-            if c.constant and c.name in self._written_constant:
-                continue
-            rows = self.slices[c.name]
+            self._write(p, c)
+        return p
+
+    def _write(self, p: QPProblem, c: Constraint) -> None:
+        rows = self.slices[c.name]
+        key = (c.cols, c.slack_cols, c.constant)
+        if self._written.get(c.name) == key:
+            if c.constant:
+                return
+        else:  # first write (or new columns): the whole rows
             if c.A.shape[0] != rows.stop - rows.start:
                 raise ValueError(f"constraint {c.name}: {c.A.shape[0]} rows, layout has {rows.stop - rows.start}")
             p.A[rows] = 0.0
-            p.A[rows, c.cols] = c.A
             if c.slack_cols is not None:
                 p.A[rows, c.slack_cols] = -np.eye(rows.stop - rows.start)
-            p.l[rows] = np.clip(c.lower, -INF, INF)
-            p.u[rows] = np.clip(c.upper, -INF, INF)
-            p.is_equality[rows] = c.equality
-            if c.constant:
-                self._written_constant.add(c.name)
-        return p
+            self._written[c.name] = key
+        p.A[rows, c.cols] = c.A
+        np.minimum(np.maximum(c.lower, -INF, out=p.l[rows]), INF, out=p.l[rows])
+        np.minimum(np.maximum(c.upper, -INF, out=p.u[rows]), INF, out=p.u[rows])
+        p.is_equality[rows] = c.equality
+
+    def write_inactive(self, c) -> None:
+        """A disabled constraint's rows: zero on its columns, infinite bounds, so they never act
+        (the layout and the slack columns stay as they are)."""
+        p, rows = self.problem, self.slices[c.name]
+        p.A[rows, c.cols] = 0.0
+        p.l[rows] = -INF
+        p.u[rows] = INF
+        p.is_equality[rows] = False
+        self._written.pop(c.name, None)  # rewrite the whole rows when it is enabled again
 
 
 @dataclass
@@ -151,10 +180,9 @@ class DaqpSolver:
     DAQP's cost is its set-up, a dense factorization of H and the product of every row with
     it: O(n²(n/3 + m/2)). Variables fixed by their bounds (lb = ub) at the END of x, i.e. hard
     slacks not released (the controller appends slack columns last), are eliminated before the
-    call: the same QP on fewer variables (replayed gaze_occlusion problems: 5 slack columns
-    took 112 µs → 87 µs, median).
-    Rows with infinite bounds cost next to nothing (DAQP skips zero rows: dropping them saved
-    2-3 %, so the row layout stays whole).
+    call: the same QP on fewer variables (on replayed gaze_occlusion problems, leaving out its
+    5 slack columns took the solve from 112 to 87 µs, median). Rows with infinite bounds cost
+    next to nothing (DAQP skips zero rows; dropping them saved 2-3 %): the rows stay whole.
     """
 
     name = "daqp"

@@ -13,6 +13,7 @@ import numpy as np
 from ..qp import INF, Bounds, Constraint
 from ..robot import Robot
 from ..state import LOCAL, WORLD_ALIGNED, RobotState
+from .base import RowConstraint
 
 
 class ContactSet:
@@ -24,28 +25,39 @@ class ContactSet:
         self.force_cols = force_cols
         self.n_points = 4 * len(self.feet)
         self.in_contact = {foot: True for foot in self.feet}
+        self._loaded_key: tuple | None = None
         self.Jc = np.zeros((3 * self.n_points, robot.nv))  # rows: point-major, xyz
+        n_feet = len(self.feet)
+        self._corners = np.array([self.points[f].corners_in_frame for f in self.feet])  # (feet, 4, 3)
+        self._frames = [self.points[f].frame_id for f in self.feet]
+        # Per corner, [I  −[r]×] maps a foot's world-aligned twist to the corner's velocity.
+        self._G = np.zeros((n_feet, 4, 3, 6))
+        self._G[..., :3] = np.eye(3)
 
     def update(self, state: RobotState) -> None:
         """Jc rows of the 4 corners of each foot from ONE frame Jacobian per foot: the velocity of
-        a point at r = R p from the frame origin is v_o + ω × r, i.e. J_p = J_v − [r]× J_ω."""
-        for k, foot in enumerate(self.feet):
-            c = self.points[foot]
-            J = state.jacobian(c.frame_id, WORLD_ALIGNED)
-            r = c.corners_in_frame @ state.placement(c.frame_id).rotation.T  # (4, 3), world axes
-            Jw = J[3:]
-            rx, ry, rz = r[:, 0, None], r[:, 1, None], r[:, 2, None]
-            rows = self.Jc[12 * k:12 * k + 12].reshape(4, 3, -1)
-            rows[:, 0] = J[0] - (ry * Jw[2] - rz * Jw[1])
-            rows[:, 1] = J[1] - (rz * Jw[0] - rx * Jw[2])
-            rows[:, 2] = J[2] - (rx * Jw[1] - ry * Jw[0])
+        a point at r = R p from the frame origin is v_o + ω × r, i.e. J_p = [I  −[r]×] J."""
+        R = np.array([state.placement(f).rotation for f in self._frames])      # (feet, 3, 3)
+        r = self._corners @ R.transpose(0, 2, 1)                                # (feet, 4, 3), world axes
+        G = self._G
+        G[..., 0, 4], G[..., 0, 5] = r[..., 2], -r[..., 1]   # −[r]× = [[0, rz, −ry],
+        G[..., 1, 3], G[..., 1, 5] = -r[..., 2], r[..., 0]   #          [−rz, 0, rx],
+        G[..., 2, 3], G[..., 2, 4] = r[..., 1], -r[..., 0]   #          [ry, −rx, 0]]
+        J = np.array([state.jacobian(f, WORLD_ALIGNED) for f in self._frames])  # (feet, 6, nv)
+        np.matmul(G.reshape(len(R), 12, 6), J, out=self.Jc.reshape(len(R), 12, -1))
 
     def loaded_points(self) -> np.ndarray:
-        """(n_points,) bool: which points may carry force."""
-        return np.repeat([self.in_contact[f] for f in self.feet], 4)
+        """(n_points,) bool: which points may carry force (read-only; the same array while the
+        contacts do not change)."""
+        key = tuple(self.in_contact[f] for f in self.feet)
+        if key != self._loaded_key:
+            self._loaded_key = key
+            self._loaded = np.repeat(key, 4)
+            self._loaded.flags.writeable = False
+        return self._loaded
 
 
-class ContactAcceleration:
+class ContactAcceleration(RowConstraint):
     """Zero 6D acceleration of each contacting foot: J q̈ + J̇q̇ = −k J q̇ (LOCAL frame).
 
     The damping term k J q̇ bleeds off any residual foot velocity instead of keeping it.
@@ -62,6 +74,7 @@ class ContactAcceleration:
         self._A = np.zeros((self.rows, nv))
         self._lo = np.zeros(self.rows)
         self._hi = np.zeros(self.rows)
+        self._constraint = Constraint(self.name, self._A, self._lo, self._hi, self.cols)
 
     def constraint(self, state: RobotState) -> Constraint:
         for k, foot in enumerate(self.contacts.feet):
@@ -75,11 +88,11 @@ class ContactAcceleration:
             else:
                 self._lo[rows], self._hi[rows] = -INF, INF
         # All feet in contact: pure equalities; otherwise the free rows are inequalities (±INF).
-        equality = all(self.contacts.in_contact.values())
-        return Constraint(self.name, self._A, self._lo, self._hi, self.cols, equality=equality)
+        self._constraint.equality = all(self.contacts.in_contact.values())
+        return self._constraint
 
 
-class FrictionCones:
+class FrictionCones(RowConstraint):
     """Linearized friction cone per point, |fx|, |fy| ≤ μ fz, and the normal force bounds."""
 
     name = "friction_cones"
@@ -97,14 +110,16 @@ class FrictionCones:
         self._f_lo = np.full(3 * n, -INF)
         self._f_hi = np.full(3 * n, INF)
         self._bounds_key: tuple | None = None
-        self._bounds: Bounds | None = None
+        self._bounds = Bounds(self.name, self._f_lo, self._f_hi, contacts.force_cols)
+        self.cols = contacts.force_cols
+        self._constraint = Constraint(self.name, self._A, self._lo, self._hi, self.cols, constant=True)
 
     def constraint(self, state: RobotState) -> Constraint:
-        return Constraint(self.name, self._A, self._lo, self._hi, self.contacts.force_cols, constant=True)
+        return self._constraint
 
     def bounds(self) -> Bounds:
         loaded = self.contacts.loaded_points()
-        key = tuple(loaded)
+        key = tuple(loaded.tolist())
         if key == self._bounds_key:  # unchanged while the contacts are
             return self._bounds
         self._bounds_key = key
@@ -114,5 +129,4 @@ class FrictionCones:
         for axis in range(3):
             hi[axis::3] = np.where(loaded, INF, 0.0)
             lo[axis::3] = np.where(loaded, lo[axis::3], 0.0)
-        self._bounds = Bounds(self.name, lo, hi, self.contacts.force_cols)
         return self._bounds

@@ -11,10 +11,11 @@ import numpy as np
 
 from ..qp import Constraint
 from ..state import RobotState
+from .base import RowConstraint
 from .contacts import ContactSet
 
 
-class FloatingBaseDynamics:
+class FloatingBaseDynamics(RowConstraint):
     name = "dynamics"
     rows = 6
 
@@ -24,9 +25,10 @@ class FloatingBaseDynamics:
         self._A = np.zeros((6, n_variables))
         self._b = np.zeros(6)
         self.cols = slice(0, n_variables)
+        self._constraint = Constraint(self.name, self._A, self._b, self._b, self.cols, equality=True)
 
     def constraint(self, state: RobotState) -> Constraint:
         self._A[:, : self.nv] = state.M[:6]
         self._A[:, self.nv:] = -self.contacts.Jc[:, :6].T
         self._b[:] = -state.h[:6]
-        return Constraint(self.name, self._A, self._b, self._b, self.cols, equality=True)
+        return self._constraint

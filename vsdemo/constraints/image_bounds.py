@@ -29,9 +29,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import PinholeCamera, points_in_camera
-from ..features import point_feature_rates, point_interaction_matrix, point_interaction_matrix_rate
+from ..features import point_acceleration_terms
 from ..qp import INF, Constraint
 from ..state import LOCAL, RobotState
+from .base import RowConstraint
 
 
 def avoidance_bound(e_k: np.ndarray, e_bar: np.ndarray, delta_s: float, delta_i: float,
@@ -47,7 +48,7 @@ def avoidance_bound(e_k: np.ndarray, e_bar: np.ndarray, delta_s: float, delta_i:
     return rhs, active
 
 
-class ImageBoundsBase:
+class ImageBoundsBase(RowConstraint):
     """Rows of eq. 31 for a stack of image points: (sign, axis, ē) per row, points per tick."""
 
     def __init__(self, name: str, camera: PinholeCamera, camera_frame_id: int, qdd_cols: slice, rows: int,
@@ -73,40 +74,45 @@ class ImageBoundsBase:
         self._A = np.zeros((rows, nv))
         self._lo = np.full(rows, -INF)
         self._hi = np.full(rows, INF)
+        self._constraint = Constraint(name, self._A, self._lo, self._hi, qdd_cols)
 
     def _px_to_normalized(self, axis: np.ndarray) -> np.ndarray:
         """Per-row focal length, to convert the pixel margins δ (eq. 28)."""
         return np.where(axis == 0, self.camera.fx, self.camera.fy)
 
     def _build(self, state: RobotState, x, y, Z, valid, point_of_row, axis, sign, e_bar) -> Constraint:
-        """Rows for points (x, y, Z)[point_of_row]: sign·e[axis] ≤ e_bar, through eq. 31."""
-        Jp = state.jacobian(self.camera_frame_id, LOCAL)
-        v_c = Jp @ state.v
-        a_c = state.spatial_drift(self.camera_frame_id, LOCAL)
-        dt = self.dt
-        L = np.zeros((len(x), 2, 6))
-        Ldot_v = np.zeros((len(x), 2))
-        ok = valid & np.isfinite(x) & np.isfinite(y) & np.isfinite(Z) & (Z > 0)
-        for i in np.nonzero(ok)[0]:
-            L[i] = point_interaction_matrix(x[i], y[i], Z[i])
-            if self.use_Le_dot:
-                rates = point_feature_rates(x[i], y[i], Z[i], v_c)
-                Ldot_v[i] = point_interaction_matrix_rate(x[i], y[i], Z[i], *rates) @ v_c
-        L_rows = sign[:, None] * L[point_of_row, axis]                 # (rows, 6)
-        e_k = sign * np.stack([x, y], axis=1)[point_of_row, axis]
-        e_k = np.where(ok[point_of_row], e_k, np.nan)
+        """Rows for points (x, y, Z)[point_of_row]: sign·e[axis] ≤ e_bar, through eq. 31.
+
+        Which rows act (eq. 30) depends on the image positions alone, for all rows at once;
+        only the acting rows are computed: Le, ė and the drift of their points (eq. 7, 8, 17-19;
+        a few points, where plain float math beats numpy's per-call cost), then every acting
+        row's products in one go. Inactive rows are zero with an infinite bound: the same
+        (vacuous) inequality, which the solver skips."""
+        ok = valid & np.isfinite(x + y + Z) & (Z > 0)  # a NaN or inf in any of them fails
+        e_k = sign * np.where(axis == 0, x[point_of_row], y[point_of_row])
+        e_k[~ok[point_of_row]] = np.nan
         f = self._px_to_normalized(axis)
         rhs, active = avoidance_bound(e_k, e_bar, self.safety_px / f, self.interactive_px / f, self.xi, self.xi_off)
-        e_dot = L_rows @ v_c
-        drift = L_rows @ a_c + sign * Ldot_v[point_of_row, axis]
-        # Eq. 31 divided by ½Δt² (the same inequality): rows in feature-acceleration units
-        # [1/s²], like the visual tasks' residuals, so the slack weight compares with task weights
-        # and the QP stays well conditioned.
-        scale = 0.5 * dt * dt
-        self._A[:] = L_rows @ Jp
-        self._hi[:] = np.where(active, (rhs - e_dot * dt) / scale - drift, INF)
         self.active = active
-        return Constraint(self.name, self._A, self._lo, self._hi, self.cols, slack_cols=self.slack_cols)
+        self._A.fill(0.0)
+        self._hi.fill(INF)
+        rows = np.nonzero(active)[0]
+        if len(rows):
+            p, a, s = point_of_row[rows], axis[rows], sign[rows]
+            Jp = state.jacobian(self.camera_frame_id, LOCAL)      # cached: shared with the gaze task
+            v_c = state.twist(self.camera_frame_id, LOCAL)
+            a_c = state.spatial_drift(self.camera_frame_id, LOCAL)
+            terms = [point_acceleration_terms(x[i], y[i], Z[i], v_c, a_c, self.use_Le_dot) for i in p.tolist()]
+            L, e_dot, drift = (np.array(t) for t in zip(*terms))  # (k, 2, 6), (k, 2), (k, 2)
+            k = np.arange(len(rows))
+            # Eq. 31 divided by ½Δt² (the same inequality): rows in feature-acceleration units
+            # [1/s²], like the visual tasks' residuals, so the slack weight compares with task
+            # weights and the QP stays well conditioned.
+            scale = 0.5 * self.dt * self.dt
+            self._A[rows] = (s[:, None] * L[k, a]) @ Jp            # sign · Le row · Jp
+            self._hi[rows] = (rhs[rows] - s * e_dot[k, a] * self.dt) / scale - s * drift[k, a]
+        self._constraint.slack_cols = self.slack_cols  # set by the controller (add_constraint)
+        return self._constraint
 
 
 class FieldOfView(ImageBoundsBase):
@@ -137,6 +143,8 @@ class FieldOfView(ImageBoundsBase):
 
 # The four sides of the image an occluder point can be held beyond: (axis, sign).
 SIDES = ((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))  # left, right, top, bottom
+_SIDE_AXIS = np.array([a for a, _ in SIDES])
+_SIDE_SIGN = np.array([s for _, s in SIDES])
 
 
 class OcclusionAvoidance(ImageBoundsBase):
@@ -159,27 +167,30 @@ class OcclusionAvoidance(ImageBoundsBase):
         self.points_world = points_world
         self.side = np.zeros(len(points_world), dtype=int)
         self.projected = np.full((len(points_world), 3), np.nan)  # x, y, Z in the model camera
+        self._all_points = np.arange(len(points_world))  # one row per point
+        self._edges = np.array(self.bounds_xy)  # per side (left, right, top, bottom), normalized
+        self._side_scale = _SIDE_SIGN * np.where(_SIDE_AXIS == 0, camera.fx, camera.fy)
 
     def outside_px(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """(N, 4) how far [px] each point lies beyond each side (negative: inside that side)."""
-        x_lo, x_hi, y_lo, y_hi = self.bounds_xy
-        fx, fy = self.camera.fx, self.camera.fy
-        return np.stack([(x_lo - x) * fx, (x - x_hi) * fx, (y_lo - y) * fy, (y - y_hi) * fy], axis=1)
+        return self._beyond(np.stack([x, y], axis=1))
+
+    def _beyond(self, xy: np.ndarray) -> np.ndarray:
+        """outside_px of (N, 2) points: sign · (coordinate − edge) · focal, per side."""
+        return (xy[:, _SIDE_AXIS] - self._edges) * self._side_scale
 
     def constraint(self, state: RobotState) -> Constraint:
         P = points_in_camera(state.placement(self.camera_frame_id), self.points_world)
         Z = P[:, 2]
         valid = Z > 1e-6
-        x = np.where(valid, P[:, 0] / np.where(valid, Z, 1.0), np.nan)
-        y = np.where(valid, P[:, 1] / np.where(valid, Z, 1.0), np.nan)
-        self.projected[:] = np.stack([x, y, Z], axis=1)
-        free = ~self.active | ~valid
-        best = np.argmax(np.nan_to_num(self.outside_px(x, y), nan=-np.inf), axis=1)
-        self.side = np.where(free, best, self.side)
-        axis = np.array([SIDES[s][0] for s in self.side])
-        inward = np.array([-SIDES[s][1] for s in self.side])  # held beyond side: inward coordinate ≤ ē
-        x_lo, x_hi, y_lo, y_hi = self.bounds_xy
-        edge = np.array([x_lo, x_hi, y_lo, y_hi])[self.side]
+        xy = P[:, :2] / np.where(valid, Z, 1.0)[:, None]
+        xy[~valid] = np.nan
+        self.projected[:, :2], self.projected[:, 2] = xy, Z
+        beyond = self._beyond(xy)
+        best = np.argmax(np.where(valid[:, None], beyond, -np.inf), axis=1)
+        self.side = np.where(~self.active | ~valid, best, self.side)
+        axis = _SIDE_AXIS[self.side]
+        inward = -_SIDE_SIGN[self.side]  # held beyond side: inward coordinate ≤ ē
         # Beyond the left edge: x ≤ x_lo (upper form, ē = x_lo); beyond the right: −x ≤ −x_hi.
-        e_bar = inward * edge
-        return self._build(state, x, y, Z, valid, np.arange(len(x)), axis, inward, e_bar)
+        e_bar = inward * self._edges[self.side]
+        return self._build(state, xy[:, 0], xy[:, 1], Z, valid, self._all_points, axis, inward, e_bar)

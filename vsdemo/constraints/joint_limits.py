@@ -36,6 +36,7 @@ class JointLimits:
         self._lo = np.empty(n)
         self._hi = np.empty(n)
         self.active = np.zeros(n, dtype=bool)
+        self._bounds = Bounds(self.name, self._lo, self._hi, self.cols)
 
     def bounds(self, state: RobotState) -> Bounds:
         n = len(self.q_min)
@@ -51,4 +52,4 @@ class JointLimits:
         v_lo = np.minimum(v_lo, v_hi)  # keep the box non-empty when both sides bind
         self._lo[:] = (v_lo - v) / dt
         self._hi[:] = (v_hi - v) / dt
-        return Bounds(self.name, self._lo, self._hi, self.cols)
+        return self._bounds

@@ -75,6 +75,7 @@ from ..config import ConfigError
 from ..qp import INF, Constraint
 from ..robot import Robot
 from ..state import RobotState
+from .base import RowConstraint
 
 # JVRC-1 bodies (link names of the URDF; each stands for its rigid body of the reduced model).
 # Forearm: *_ELBOW_P_S (elbow to forearm roll); hand: *_WRIST_Y_S (with the locked fingers);
@@ -174,7 +175,7 @@ def build_collision_model(robot: Robot, links: list[str]) -> tuple[pin.GeometryM
     return gm, geom_of_joint
 
 
-class SelfCollision:
+class SelfCollision(RowConstraint):
     """Velocity dampers on the distances of ``pairs`` (link names; see the module docstring).
 
     A row constraint on the q̈ columns ``qdd_cols``: ``rows = len(pairs)`` rows, always. Per tick,
@@ -260,6 +261,7 @@ class SelfCollision:
         self._witness: list[tuple | None] = [None] * n  # (p_a, p_b, n) as read from coal
         self._all = list(range(n))
         self._rows_set = False
+        self._constraint = Constraint(self.name, self.jacobian, self._lo, self._hi, self.cols)
 
     @property
     def witness_a_m(self) -> np.ndarray:
@@ -380,4 +382,4 @@ class SelfCollision:
                 ratio = max((d[k] - d_s) / span, -1.0)
                 lo[k] = (-xi * ratio - rate) / dt - drift
                 active[k] = True
-        return Constraint(self.name, self.jacobian, lo, self._hi, self.cols)
+        return self._constraint

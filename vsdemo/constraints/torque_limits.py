@@ -9,6 +9,7 @@ import numpy as np
 
 from ..qp import Constraint
 from ..state import RobotState
+from .base import RowConstraint
 from .contacts import ContactSet
 
 
@@ -17,7 +18,7 @@ def joint_torques(state: RobotState, contacts: ContactSet, qdd: np.ndarray, forc
     return state.M[6:] @ qdd + state.h[6:] - contacts.Jc[:, 6:].T @ forces
 
 
-class TorqueLimits:
+class TorqueLimits(RowConstraint):
     name = "torque_limits"
 
     def __init__(self, contacts: ContactSet, n_variables: int, nv: int, tau_max: np.ndarray):
@@ -29,10 +30,11 @@ class TorqueLimits:
         self._lo = np.zeros(self.rows)
         self._hi = np.zeros(self.rows)
         self.cols = slice(0, n_variables)
+        self._constraint = Constraint(self.name, self._A, self._lo, self._hi, self.cols)
 
     def constraint(self, state: RobotState) -> Constraint:
         self._A[:, : self.nv] = state.M[6:]
         self._A[:, self.nv:] = -self.contacts.Jc[:, 6:].T
         self._lo[:] = -self.tau_max - state.h[6:]
         self._hi[:] = self.tau_max - state.h[6:]
-        return Constraint(self.name, self._A, self._lo, self._hi, self.cols)
+        return self._constraint

@@ -31,6 +31,10 @@ class Task:
         self.cols = cols
         self.enabled = True
 
+    def _objective_buffer(self, J: np.ndarray, rows: int, identity: bool = False) -> Objective:
+        """The task's one Objective, refreshed in place every tick (no per-tick allocation)."""
+        return Objective(self.name, J, np.zeros(rows), self.weight, self.cols, identity)
+
     def objective(self, state: RobotState) -> Objective:
         raise NotImplementedError
 

@@ -18,6 +18,7 @@ class CoMTask(Task):
         self.target_m = np.asarray(target_m, dtype=float).copy()
         self.target_velocity = np.zeros(3)
         self.target_acceleration = np.zeros(3)
+        self._objective = self._objective_buffer(np.zeros((3, 0)), 3)
 
     def objective(self, state: RobotState) -> Objective:
         # ë = J_com q̈ + (J̇_com q̇): the drift is pinocchio's CoM acceleration at q̈ = 0.
@@ -25,7 +26,10 @@ class CoMTask(Task):
             self.kp, self.kd, self.target_m, state.com,
             self.target_velocity, state.com_velocity, self.target_acceleration,
         )
-        return Objective(self.name, state.J_com, acc - state.com_drift, self.weight, self.cols)
+        o = self._objective
+        o.J, o.weight = state.J_com, self.weight
+        np.subtract(acc, state.com_drift, out=o.r)
+        return o
 
     def error(self, state: RobotState) -> np.ndarray:
         return self.target_m - state.com

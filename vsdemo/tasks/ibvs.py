@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..features import point_feature_rates, point_interaction_matrix, point_interaction_matrix_rate
+import math
+
+from ..features import point_acceleration_terms
 from ..perception import PointEstimate
 from ..state import LOCAL, RobotState
 from .base import tracking_acceleration
@@ -42,7 +44,7 @@ class ImagePointTask(VisualTask):
 
     def has_feature(self) -> bool:
         f = self.feature  # a point predicted to infinity (e.g. after a fall) is no feature
-        return bool(np.isfinite([f.x, f.y, f.Z]).all() and f.Z > 0)
+        return math.isfinite(f.x) and math.isfinite(f.y) and math.isfinite(f.Z) and f.Z > 0
 
     def error(self, state: RobotState | None = None) -> np.ndarray:
         f = self.feature
@@ -50,14 +52,9 @@ class ImagePointTask(VisualTask):
 
     def terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         f = self.feature
-        Jp = state.jacobian(self.camera_frame_id, LOCAL)
-        v_camera = Jp @ state.v
-        Le = point_interaction_matrix(f.x, f.y, f.Z)
-        e = self.error()
-        e_dot = Le @ v_camera
-        drift = Le @ state.spatial_drift(self.camera_frame_id, LOCAL)
-        if self.use_Le_dot:
-            xdot, ydot, Zdot = point_feature_rates(f.x, f.y, f.Z, v_camera)
-            drift = drift + point_interaction_matrix_rate(f.x, f.y, f.Z, xdot, ydot, Zdot) @ v_camera
-        acc = tracking_acceleration(self.kp, self.kd, 0.0, e, 0.0, e_dot)
+        Jp = state.jacobian(self.camera_frame_id, LOCAL)        # cached per tick (state.py)
+        v_camera = state.twist(self.camera_frame_id, LOCAL)     # = Jp q̇
+        Le, e_dot, drift = point_acceleration_terms(
+            f.x, f.y, f.Z, v_camera, state.spatial_drift(self.camera_frame_id, LOCAL), self.use_Le_dot)
+        acc = tracking_acceleration(self.kp, self.kd, 0.0, self.error(), 0.0, e_dot)
         return Le @ Jp, acc - drift

@@ -22,6 +22,7 @@ class OrientationTask(Task):
         self.frame_id = frame_id
         self.kp, self.kd = kp, kd
         self.R_world_goal = np.asarray(R_world_goal, dtype=float).copy()
+        self._objective = self._objective_buffer(np.zeros((3, 0)), 3)
 
     def error(self, state: RobotState) -> np.ndarray:
         R = state.placement(self.frame_id).rotation
@@ -32,4 +33,7 @@ class OrientationTask(Task):
         omega = state.twist(self.frame_id, WORLD_ALIGNED)[3:]
         drift = state.classical_drift(self.frame_id, WORLD_ALIGNED)[3:]
         acc = self.kp * self.error(state) - self.kd * omega
-        return Objective(self.name, J, acc - drift, self.weight, self.cols)
+        o = self._objective
+        o.J, o.weight = J, self.weight
+        np.subtract(acc, drift, out=o.r)
+        return o

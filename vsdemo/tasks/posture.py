@@ -1,4 +1,7 @@
-"""Posture task (eq. 13): every joint toward a reference posture; the low-priority regularizer."""
+"""Posture task (eq. 13): every joint toward a reference posture; the low-priority regularizer.
+
+Its Jacobian selects the joint accelerations, so the objective is an identity on the joint
+columns (the base's six excluded): H gets w on those diagonal entries, g −= w ë*."""
 
 from __future__ import annotations
 
@@ -13,17 +16,18 @@ class PostureTask(Task):
     name = "posture"
 
     def __init__(self, kp: float, kd: float, weight: float, cols: slice, nv: int, q_joints_ref: np.ndarray):
-        super().__init__(weight, cols)
+        n = len(q_joints_ref)
+        super().__init__(weight, slice(cols.stop - n, cols.stop))  # the joint columns of q̈
         self.kp, self.kd = kp, kd
         self.q_ref = np.asarray(q_joints_ref, dtype=float).copy()
-        n = len(self.q_ref)
-        self._J = np.zeros((n, nv))
-        self._J[:, nv - n:] = np.eye(n)  # selects the joint accelerations (base excluded)
+        self._objective = self._objective_buffer(np.eye(n), n, identity=True)
 
     def objective(self, state: RobotState) -> Objective:
         n = len(self.q_ref)
-        acc = tracking_acceleration(self.kp, self.kd, self.q_ref, state.q[-n:], 0.0, state.v[-n:])
-        return Objective(self.name, self._J, acc, self.weight, self.cols)
+        o = self._objective
+        o.r[:] = tracking_acceleration(self.kp, self.kd, self.q_ref, state.q[-n:], 0.0, state.v[-n:])
+        o.weight = self.weight
+        return o
 
     def error(self, state: RobotState) -> np.ndarray:
         return self.q_ref - state.q[-len(self.q_ref):]

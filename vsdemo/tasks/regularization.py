@@ -16,11 +16,11 @@ class Regularization(Task):
     def __init__(self, weight: float, cols: slice, n: int, name: str = "qdd_regularization"):
         super().__init__(weight, cols)
         self.name = name
-        self._J = np.eye(n)
-        self._r = np.zeros(n)
+        self._objective = self._objective_buffer(np.eye(n), n, identity=True)  # r = 0
 
     def objective(self, state: RobotState) -> Objective:
-        return Objective(self.name, self._J, self._r, self.weight, self.cols)
+        self._objective.weight = self.weight
+        return self._objective
 
 
 class ForceRegularization(Task):
@@ -30,13 +30,13 @@ class ForceRegularization(Task):
 
     def __init__(self, weight: float, cols: slice, n_points: int, weight_N: float):
         super().__init__(weight, cols)
-        self._J = np.eye(3 * n_points)
-        self.f_ref = np.zeros(3 * n_points)
+        self._objective = self._objective_buffer(np.eye(3 * n_points), 3 * n_points, identity=True)
+        self.f_ref = self._objective.r  # the objective's r, refreshed in place
         self.f_ref[2::3] = weight_N / n_points
 
     def set_loaded_points(self, loaded: np.ndarray, weight_N: float) -> None:
         """Share the weight among the points flagged in ``loaded`` (bool per point)."""
-        key = (tuple(loaded), weight_N)
+        key = (tuple(loaded.tolist()), weight_N)
         if key == getattr(self, "_key", None):
             return
         self._key = key
@@ -45,4 +45,5 @@ class ForceRegularization(Task):
             self.f_ref[2::3][loaded] = weight_N / loaded.sum()
 
     def objective(self, state: RobotState) -> Objective:
-        return Objective(self.name, self._J, self.f_ref, self.weight, self.cols)
+        self._objective.weight = self.weight
+        return self._objective

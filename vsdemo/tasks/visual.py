@@ -21,6 +21,7 @@ class VisualTask(Task):
         self.fade = 0.0  # 0: faded out, 1: full weight
         self.visible = False
         self._zero = Objective(name, np.zeros((n_rows, nv)), np.zeros(n_rows), 0.0, cols)
+        self._objective = Objective(name, self._zero.J, self._zero.r, 0.0, cols)
 
     def _set_visible(self, visible: bool) -> None:
         self.visible = visible
@@ -34,8 +35,10 @@ class VisualTask(Task):
     def objective(self, state: RobotState) -> Objective:
         if self.fade <= 0.0 or not self.has_feature():
             return self._zero
-        Je, r = self.terms(state)
-        return Objective(self.name, Je, r, self.weight * self.fade, self.cols)
+        o = self._objective
+        o.J, o.r = self.terms(state)
+        o.weight = self.weight * self.fade
+        return o
 
     def has_feature(self) -> bool:
         raise NotImplementedError
