@@ -1,14 +1,20 @@
 """Benchmark: figures, not pass/fail. ``python -m vsdemo.bench [--quick] [--json FILE]``
 
 Sections (all in one process and one run, so ratios compare like with like):
-- tick:     controller tick (model update, QP assembly, solve) median and p99 on ``stand``, and
-            the headless real-time factor of the whole loop;
+- tick:     controller tick (model update, QP assembly, solve) median and p99 on ``stand`` and on
+            ``gaze_occlusion`` (every visual task and constraint of it on: IBVS gaze, occlusion,
+            self-collision; camera in the loop), and the headless real-time factor of each loop;
 - solvers:  DAQP vs OSQP on the same recorded states of a ``push`` run: solve time median/p99,
             distance of q̈ to the exact (DAQP) optimum, failures;
 - balance:  both command interfaces: CoM error and foot slip standing, and the largest push
             (sideways and forward, 0.2 s on the torso) survived;
 - tsid:     our tick and TSID 1.10's on the same states and task set (needs
             benchmarks/build_tsid.sh; skipped with a one-line reason otherwise).
+
+``--json FILE`` keys: ``tick`` {``tick_ms``, ``model_ms``, ``assembly_ms``, ``solve_ms`` (each
+{``median``, ``p99``}, ``stand``), ``gaze_occlusion`` {the same four}, ``realtime_factor``};
+``solvers``, ``balance``, ``tsid`` (per section); and at the top level ``tick_ms`` (``stand``),
+``ratio_vs_tsid`` and ``realtime_factor`` {scenario: value}.
 """
 
 from __future__ import annotations
@@ -34,23 +40,30 @@ def _stats_ms(seconds) -> dict:
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
 
 
-def bench_tick(duration_s: float) -> dict:
-    cfg = load_run_config("stand", assignments=[f"duration_s={duration_s}"])
+def tick_split(scenario: str, duration_s: float) -> tuple[dict, float]:
+    """One headless run: the controller tick's median/p99 and split, and the real-time factor."""
+    cfg = load_run_config(scenario, assignments=[f"duration_s={duration_s}"])
     loop = ClosedLoop(cfg)
     n = round(duration_s / cfg.sim.dt_control_s)
     t0 = time.perf_counter()
     for _ in range(n):
         loop.step()
     wall = time.perf_counter() - t0
-    timings = loop.controller.stats.timings
-    out = {
-        "tick_ms": _stats_ms([t.total_s for t in timings]),
-        "model_ms": _stats_ms([t.model_s for t in timings]),
-        "assembly_ms": _stats_ms([t.assembly_s for t in timings]),
-        "solve_ms": _stats_ms([t.solve_s for t in timings]),
-        "realtime_factor": {"stand": loop.t / wall},
+    T = loop.controller.stats.timings.array()  # model, assembly, solve [s]
+    split = {
+        "tick_ms": _stats_ms(T.sum(axis=1)),
+        "model_ms": _stats_ms(T[:, 0]),
+        "assembly_ms": _stats_ms(T[:, 1]),
+        "solve_ms": _stats_ms(T[:, 2]),
     }
     loop.close()
+    return split, loop.t / wall
+
+
+def bench_tick(duration_s: float, visual_duration_s: float) -> dict:
+    out, rtf_stand = tick_split("stand", duration_s)
+    out["gaze_occlusion"], rtf_visual = tick_split("gaze_occlusion", visual_duration_s)
+    out["realtime_factor"] = {"stand": rtf_stand, "gaze_occlusion": rtf_visual}
     return out
 
 
@@ -143,12 +156,16 @@ def main(argv=None) -> int:
     quick = args.quick
     report: dict = {}
     if "tick" in sections:
-        report["tick"] = bench_tick(2.0 if quick else 10.0)
+        report["tick"] = bench_tick(2.0 if quick else 10.0, 2.0 if quick else 12.0)
         t = report["tick"]
-        print(f"controller tick     median {t['tick_ms']['median']:.3f} ms   p99 {t['tick_ms']['p99']:.3f} ms")
-        for part in ("model", "assembly", "solve"):
-            print(f"  {part:<17} median {t[part + '_ms']['median']:.3f} ms   p99 {t[part + '_ms']['p99']:.3f} ms")
-        print(f"real-time factor    stand (headless, torque, no camera): {t['realtime_factor']['stand']:.2f}")
+        for label, split in (("stand", t), ("gaze_occlusion", t["gaze_occlusion"])):
+            print(f"controller tick     {label}: median {split['tick_ms']['median']:.3f} ms   "
+                  f"p99 {split['tick_ms']['p99']:.3f} ms")
+            for part in ("model", "assembly", "solve"):
+                print(f"  {part:<17} median {split[part + '_ms']['median']:.3f} ms   "
+                      f"p99 {split[part + '_ms']['p99']:.3f} ms")
+        print(f"real-time factor    stand (headless, torque, no camera): {t['realtime_factor']['stand']:.2f}; "
+              f"gaze_occlusion (camera in the loop): {t['realtime_factor']['gaze_occlusion']:.2f}")
     if "solvers" in sections:
         report["solvers"] = bench_solvers(1.0 if quick else 6.0)
         print("solver          solve median   p99      max |q̈ − exact|   max violation   failures")
