@@ -1,4 +1,4 @@
-"""The web UI (vsdemo/ui.py) in a real browser: Debian's headless Chromium (software WebGL),
+"""The web UI (vsdemo/ui/) in a real browser: Debian's headless Chromium (software WebGL),
 driven by Python Playwright with executable_path=/usr/bin/chromium (no browser download).
 
 One UI runs for the whole browser test (its loop in a child process, as in ``python app.py``),
@@ -7,7 +7,8 @@ the 3D view shows the robot (orange pixels where the robot projects, none when i
 "Pause" stops sim time and "Resume" restarts it; a mouse drag on the target gizmo's z arrow
 moves the target in PyBullet, the gaze error jumps and then converges; the camera panel
 image changes as the robot moves its head; a second tab closing and a client sending
-garbage change nothing for the first tab. The command line part (a port in use: one line,
+garbage change nothing for the first tab; a constraint checkbox switches the constraint in the
+loop; Record, then Stop recording, writes a run folder. The command line part (a port in use: one line,
 exit 2; Ctrl-C: exit 0) needs no browser.
 
 Timing: everything polls with generous deadlines (a loaded 2-core machine renders WebGL in
@@ -17,49 +18,28 @@ software and may run the loop below real time); typically ~40 s in all.
 from __future__ import annotations
 
 import math
-import os
 import re
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from vsdemo.config import load_run_config
+from vsdemo.ui.served import ServedUI, chromium_missing, free_port, launch_chromium, wait_for
+
 ROOT = Path(__file__).resolve().parent.parent
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--enable-unsafe-swiftshader",
-]
-needs_chromium = pytest.mark.skipif(
-    not os.path.exists(CHROMIUM),
-    reason=f"{CHROMIUM} is missing (scripts/test.sh installs it: apt-get install chromium chromium-driver)",
-)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+needs_chromium = pytest.mark.skipif(chromium_missing() is not None, reason=str(chromium_missing()))
 
 
 def poll(predicate, timeout_s: float, what: str, interval_s: float = 0.2, detail=None):
-    """The first value of predicate() that is not None/False; fails after timeout_s."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value is not None and value is not False:
-            return value
-        if time.monotonic() > deadline:
-            extra = f": {detail()}" if detail is not None else ""
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}{extra}")
-        time.sleep(interval_s)
+    try:
+        return wait_for(predicate, timeout_s, what, interval_s, detail)
+    except TimeoutError as exc:
+        raise AssertionError(str(exc)) from None
 
 
 _T0 = time.monotonic()
@@ -120,46 +100,6 @@ def test_port_in_use_is_one_line_exit_2_and_ctrl_c_exits_0():
 
 
 # ----------------------------------------------------------------------------- the browser test
-
-
-class RunningUI:
-    """The UI served from a thread of this process (its loop in a child process, as in the app),
-    so the test can read the simulator's ground truth and the browser's camera."""
-
-    def __init__(self, scenario: str = "gaze"):
-        from vsdemo import ui
-        from vsdemo.config import load_run_config
-
-        self.port = free_port()
-        self.stop = threading.Event()
-        self._ready = threading.Event()
-        self.rc = None
-        cfg = load_run_config(scenario)
-
-        def serve():
-            self.rc = ui.run_ui(cfg, "127.0.0.1", self.port, ready=self._on_ready, stop=self.stop)
-            self._ready.set()
-
-        self.thread = threading.Thread(target=serve, daemon=True)
-        self.thread.start()
-        assert self._ready.wait(90), "the UI did not start within 90 s"
-        assert self.rc is None, f"run_ui returned {self.rc}"
-
-    def _on_ready(self, app):
-        self.app = app
-        self._ready.set()
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}/"
-
-    def snapshot(self):
-        return self.app.backend.latest()
-
-    def close(self) -> int:
-        self.stop.set()
-        self.thread.join(timeout=30)
-        return self.rc
 
 
 def page_text(page) -> str:
@@ -238,13 +178,13 @@ def camera_panel_image(page) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def browser_ui():
+def browser_ui(tmp_path_factory):
     from playwright.sync_api import sync_playwright
 
-    ui = RunningUI("gaze")
+    ui = ServedUI(load_run_config("gaze"), runs_dir=tmp_path_factory.mktemp("ui") / "runs")
     try:
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            browser = launch_chromium(pw)
             # A small window: software WebGL's cost is the canvas's pixel count.
             context = browser.new_context(viewport={"width": 1280, "height": 720})
             page = context.new_page()
@@ -314,7 +254,7 @@ def test_ui_in_a_real_browser(browser_ui):
     target_before = ui.snapshot().target_m.copy()
 
     # --- drag the gizmo's z arrow upward with the mouse: the target moves up in PyBullet.
-    scale = 0.3  # the gizmo's scale (vsdemo/ui.py: add_transform_controls)
+    scale = 0.3  # the gizmo's scale (vsdemo/ui/viser_app.py: add_transform_controls)
     centre, tip = project(cam, box, [target_before, target_before + [0, 0, 0.85 * scale]])
     direction = (tip - centre) / np.linalg.norm(tip - centre)
     page.mouse.move(*tip)
@@ -369,6 +309,24 @@ def test_ui_in_a_real_browser(browser_ui):
         assert all(lo <= v <= hi for v, (lo, hi) in zip(gains, GAIN_RANGES.values())), s.gains
     poll(lambda: app.gain_task.value in app._gains and math.isfinite(app.k_slider.value)
          and app.zeta_slider.value >= 0, 10, "the UI to show valid values again")
+
+    # --- a constraint checkbox switches the constraint in the loop (live: no rebuild).
+    build = ui.snapshot().build
+    page.get_by_label("Self-collision").click()
+    poll(lambda: ui.snapshot().toggles.get("self_collision") is False, 20, "self-collision off in the loop")
+    page.get_by_label("Self-collision").click()
+    poll(lambda: ui.snapshot().toggles.get("self_collision") is True, 20, "self-collision on again")
+    assert ui.snapshot().build == build
+    log("constraint toggle checked")
+
+    # --- Record, then Stop recording: a run folder with a headless run's outputs.
+    click_button(page, "Record")
+    folder = Path(poll(lambda: ui.snapshot().recording, 30, "the recording to start"))
+    poll(lambda: ui.snapshot().recording_s > 0.5, 30, "half a second recorded")
+    click_button(page, "Stop recording")
+    poll(lambda: (folder / "summary.json").is_file(), 60, "the recording's summary.json")
+    assert folder.parent == ui.runs_dir and (folder / "config.yaml").is_file() and (folder / "log").is_dir()
+    log(f"recorded {folder.name}")
 
 
 def _send_garbage(ui) -> None:

@@ -35,6 +35,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", action="store_true", help="headless: also record camera.mp4, external.mp4, preview.gif")
     p.add_argument("--host", default="127.0.0.1", help="UI bind address (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="UI port")
+    p.add_argument("--runs", type=Path, default=Path("runs"), metavar="DIR",
+                   help="UI: where the Record button creates its run folders (default runs/)")
     return p
 
 def _results_command(argv: list[str]) -> int:
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0 if summary["complete"] else 1
         from .ui import run_ui
 
-        return run_ui(cfg, args.host, args.port)
+        return run_ui(cfg, args.host, args.port, runs_dir=args.runs)
     except (ConfigError, OutputDirError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE

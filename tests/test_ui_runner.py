@@ -1,0 +1,203 @@
+"""The UI's loop side without a browser: commands in, toggles, the PBVS goal gizmo's pose, bad
+values from a client, and record start/stop whose folder replays headless tick for tick.
+
+The runner is stepped by hand here (``_apply`` then ``tick``, what its real-time loop does each
+period, without the sleeping), so the tests are deterministic and fast."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from vsdemo.config import load_run_config
+from vsdemo.headless import run_headless
+from vsdemo.logger import read_log
+from vsdemo.record import prepare_output_dir
+from vsdemo.ui.commands import Commands
+from vsdemo.ui.runner import RealTimeRunner
+
+LIGHT = ["camera.width_px=160", "camera.height_px=120"]
+
+
+def make_runner(scenario: str, tmp_path, *extra: str) -> RealTimeRunner:
+    cfg = load_run_config(scenario, assignments=[*LIGHT, *extra])
+    runner = RealTimeRunner(cfg, Commands(), lambda s: None, threading.Event(), runs_dir=tmp_path / "runs")
+    assert runner.build()
+    return runner
+
+
+def step(runner: RealTimeRunner, n: int) -> None:
+    for _ in range(n):
+        runner._apply()
+        runner.tick()
+
+
+@pytest.fixture(scope="module")
+def occlusion_runner(tmp_path_factory):
+    runner = make_runner("gaze_occlusion", tmp_path_factory.mktemp("ui"))
+    yield runner
+    runner.loop.close()
+
+
+def test_toggles_follow_the_scenario(occlusion_runner):
+    t = occlusion_runner.toggles()
+    assert t["gaze"] is True and t["fov"] is False and t["occlusion"] is True and t["self_collision"] is True
+    assert t["hand"] is None and t["model_error"] is None  # no hand goals in gaze_occlusion
+
+
+def test_constraint_toggles_act_live_without_a_rebuild(occlusion_runner):
+    r = occlusion_runner
+    builds = r.build_count
+    r.commands.set("occlusion", False)
+    r.commands.set("self_collision", False)
+    step(r, 1)
+    assert r.loop.occlusion.enabled is False and r.loop.controller.self_collision.enabled is False
+    assert r.toggles()["occlusion"] is False and r.build_count == builds
+    # the controller writes the disabled rows as inactive: no finite bound left on them
+    rows = r.loop.controller.layout.slices["occlusion"]
+    p = r.loop.controller.last_problem
+    assert np.all(p.u[rows] >= 1e19) and np.all(p.l[rows] <= -1e19)
+    r.commands.set("occlusion", True)
+    r.commands.set("self_collision", True)
+    step(r, 1)
+    assert r.loop.occlusion.enabled and r.loop.controller.self_collision.enabled and r.build_count == builds
+
+
+def test_a_part_the_loop_lacks_is_built(occlusion_runner):
+    """FoV is off in gaze_occlusion: switching it on rebuilds with fov.enabled, and a Reset keeps it."""
+    r = occlusion_runner
+    r.commands.set("fov", True)
+    step(r, 1)
+    assert r.loop.fov is not None and r.cfg.fov.enabled and r.toggles()["fov"] is True
+    r.commands.event("reset")
+    step(r, 1)
+    assert r.loop.fov is not None and r.loop.tick == 1
+
+
+def test_bad_values_from_a_client_change_nothing(occlusion_runner):
+    r = occlusion_runner
+    gains = r.gains()["gaze"]
+    target = r.loop.sim.target_position().copy()
+    for key, value in [("target", "abc"), ("target", [math.nan, 0, 1]), ("hand_goal", [1, 2]),
+                       (("gains", "gaze"), [math.inf, 1, 1]), (("gains", "nope"), [1, 1, 1]),
+                       ("model_error", True), ("hand", True), (("gains",), 3), ("no such key", 1)]:
+        r.commands.set(key, value)
+    for name, value in [("push", "x"), ("push", [1e9, 0]), ("scenario", "../../etc"), ("record", None),
+                        ("nonsense", None)]:
+        r.commands.event(name, value)
+    step(r, 2)
+    assert r.gains()["gaze"] == gains and r.error == "" and r.recording is None
+    assert np.allclose(r.loop.sim.target_position(), target)
+    assert r.toggles()["model_error"] is None and r.toggles()["hand"] is None
+
+
+def test_gains_are_clamped_into_their_ranges(occlusion_runner):
+    r = occlusion_runner
+    r.commands.set(("gains", "gaze"), (1e6, -1.0, 50.0))
+    step(r, 1)
+    k, zeta, w = r.gains()["gaze"]
+    assert k == 200.0 and zeta == 0.0 and w == 50.0
+
+
+def test_model_error_toggle_rebuilds_the_model(tmp_path):
+    r = make_runner("hand_pbvs_model_error", tmp_path)
+    try:
+        assert r.toggles()["model_error"] is True and r.toggles()["hand"] is True
+        assert np.count_nonzero(r.loop.model_offset) == 1
+        r.commands.set("model_error", False)
+        step(r, 1)
+        assert r.toggles()["model_error"] is False and not np.any(r.loop.model_offset)
+    finally:
+        r.loop.close()
+
+
+def test_the_goal_gizmo_sets_the_pbvs_goal(tmp_path):
+    r = make_runner("hand_pbvs_model_error", tmp_path, "model_error.enabled=false")
+    try:
+        step(r, 2)
+        # a quarter turn about z, 5 cm above the first goal (wxyz, as the gizmo sends it)
+        w, z = math.cos(math.pi / 4), math.sin(math.pi / 4)
+        r.commands.set("hand_goal", (0.38, -0.25, 1.05, w, 0.0, 0.0, z))
+        step(r, 1)
+        goal = r.loop.hand_goal(r.loop.t)
+        assert np.allclose(goal.translation, (0.38, -0.25, 1.05))
+        assert np.allclose(goal.rotation, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+        # out of the box: clamped; a zero quaternion: refused
+        r.commands.set("hand_goal", (9.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0))
+        step(r, 1)
+        assert r.loop.hand_goal(r.loop.t).translation[0] == 3.0
+        r.commands.set("hand_goal", (0.4, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0))
+        step(r, 1)
+        assert r.loop.hand_goal(r.loop.t).translation[0] == 3.0
+    finally:
+        r.loop.close()
+
+
+# ------------------------------------------------------------------------------ recording
+
+
+@pytest.fixture(scope="module")
+def recorded_session(tmp_path_factory):
+    """A recorded UI session: drags, "play script", a push, "bring the marker back"; then its
+    headless replay from the saved config."""
+    tmp = tmp_path_factory.mktemp("rec")
+    r = make_runner("gaze_occlusion", tmp, "seed=3")
+    step(r, 40)  # the session before the recording: not part of it
+    r.commands.event("record", True)
+    step(r, 1)
+    assert r.recording is not None and r.loop.tick == 1
+    for k in range(30):  # a drag, one position per tick, as the gizmo streams it
+        r.commands.set("target", (1.14, -0.03 + 0.01 * k, 0.88 + 0.004 * k))
+        step(r, 1)
+    step(r, 100)
+    r.commands.event("push", (0.0, 40.0, 0.0))
+    r.commands.event("push", (0.0, 40.0, 0.0))  # a second push: refused (the config holds one)
+    step(r, 1)
+    refused_notice = r.notice
+    step(r, 60)
+    r.commands.event("play_script")
+    step(r, 150)
+    r.commands.set("target", (1.2, 0.3, 1.0))  # take over mid-script: later script moves are void
+    step(r, 100)
+    r.commands.event("target_home")
+    step(r, 50)
+    out = r.recording.out_dir
+    ticks = r.loop.tick
+    r.commands.event("record", False)
+    step(r, 1)
+    assert r.recording is None and r.recorded == str(out)
+    r.loop.close()
+    cfg = load_run_config(config_file=out / "config.yaml")
+    replay = run_headless(cfg, prepare_output_dir(tmp / "replay"), show_progress=False)
+    return {"out": out, "ticks": ticks, "cfg": cfg, "replay_dir": tmp / "replay", "replay": replay,
+            "refused_notice": refused_notice}
+
+
+def test_recording_writes_a_headless_runs_outputs(recorded_session):
+    out = recorded_session["out"]
+    assert out.parent.name == "runs" and out.name.startswith("ui-gaze_occlusion-")
+    for name in ("config.yaml", "summary.json", "fig2_image_error.png", "balance.png", "camera_frame.png"):
+        assert (out / name).is_file(), name
+    assert len(read_log(out / "log")["t"]) == recorded_session["ticks"]
+
+
+def test_recording_saves_what_the_user_did_as_the_configs_script(recorded_session):
+    cfg = recorded_session["cfg"]
+    moves = cfg.target.moves
+    assert len([m for m in moves if m.duration_s == 0]) == 30 + 1 + 1 + 1  # drag, script start, take-over, home
+    assert moves[-1].position_m == tuple(cfg.target.start_m)  # "bring the marker back"
+    assert cfg.push.enabled and cfg.push.force_N == (0.0, 40.0, 0.0)
+    assert "one push" in recorded_session["refused_notice"]
+    assert cfg.duration_s == pytest.approx(recorded_session["ticks"] * cfg.sim.dt_control_s)
+
+
+def test_recorded_session_replays_headless_tick_for_tick(recorded_session):
+    ui = read_log(recorded_session["out"] / "log")
+    replay = read_log(recorded_session["replay_dir"] / "log")
+    assert ui.keys() == replay.keys()
+    for key in ("q", "v", "forces_N", "com_true_m"):
+        np.testing.assert_array_equal(ui[key], replay[key], err_msg=key)
+    assert recorded_session["replay"]["complete"] and not recorded_session["replay"]["fell"]

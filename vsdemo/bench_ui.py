@@ -1,0 +1,87 @@
+"""Benchmark section "ui": the interactive app's real-time-paced loop with 0 and with 2 browser
+clients connected, in one run, for each camera pipeline.
+
+The UI is served as ``python app.py`` serves it (the loop in a child process); the clients are
+pages of Debian's headless Chromium (software WebGL, on the same 2 cores as everything else:
+on a real desk the browser has its own GPU). Per window: the loop's real-time factor, deadline
+misses (ticks that ended after their 5 ms deadline) per simulated second and as a share of the
+ticks, slips (backlogs over 0.2 s dropped), and the tick p99 (loop tick: physics, camera,
+controller). Needs Playwright and /usr/bin/chromium (the test requirements); skipped otherwise.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .config import load_run_config
+
+def _window(app, seconds: float) -> dict:
+    """The loop's figures over ``seconds`` of wall time (from its snapshots)."""
+    first = app.backend.latest()
+    w0 = time.perf_counter()
+    p99 = []
+    while time.perf_counter() - w0 < seconds:
+        time.sleep(1.0)
+        p99.append(app.backend.latest().tick_ms_p99)
+    last = app.backend.latest()
+    wall = time.perf_counter() - w0
+    sim = last.t - first.t
+    ticks = max(round(sim / 0.005), 1)
+    misses = last.deadline_misses - first.deadline_misses
+    return {"realtime_factor": sim / wall, "deadline_misses_per_s": misses / max(sim, 1e-9),
+            "deadline_miss_percent": 100.0 * misses / ticks, "slips": last.slips - first.slips,
+            "tick_ms_p99": float(np.nanmedian(p99)), "clients": len(app.server.get_clients())}
+
+
+def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
+             pipelines: tuple[str, ...] = ("serial", "lockstep")) -> dict:
+    from .ui.served import ServedUI, chromium_missing, launch_chromium, wait_for
+
+    missing = chromium_missing()
+    if missing:
+        return {"skipped": missing}
+    from playwright.sync_api import sync_playwright
+
+    out = {"scenario": scenario, "window_s": window_s}
+    for pipeline in pipelines:
+        ui = ServedUI(load_run_config(scenario, assignments=[f"camera.pipeline={pipeline}"]))
+        try:
+            wait_for(lambda: (s := ui.snapshot()) is not None and s.status == "running" and s.t > 3.0,
+                     120, "the loop to run")
+            row = {"0_clients": _window(ui.app, window_s)}
+            with sync_playwright() as pw:
+                browser = launch_chromium(pw)
+                pages = [browser.new_context(viewport={"width": 1280, "height": 720}).new_page() for _ in range(2)]
+                for page in pages:
+                    page.goto(ui.url)
+                wait_for(lambda: len(ui.app.server.get_clients()) == 2, 60, "2 clients")
+                time.sleep(5.0)  # the pages load the meshes first
+                row["2_clients"] = _window(ui.app, window_s)
+                browser.close()
+            out[pipeline] = row
+        finally:
+            ui.close()
+    return out
+
+
+def print_ui(r: dict) -> None:
+    if "skipped" in r:
+        print(f"ui: skipped: {r['skipped']}")
+        return
+    print(f"ui ({r['scenario']}, {r['window_s']:.0f} s windows, Chromium clients on the same cores):")
+    for pipeline in ("serial", "lockstep"):
+        for clients, w in r.get(pipeline, {}).items():
+            print(f"  {pipeline:8s} {clients:9s}: RTF {w['realtime_factor']:.2f}  misses "
+                  f"{w['deadline_misses_per_s']:5.1f}/s ({w['deadline_miss_percent']:4.1f} % of ticks)  "
+                  f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms")
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    result = bench_ui(window_s=float(sys.argv[1]) if len(sys.argv) > 1 else 20.0)
+    print_ui(result)
+    print(json.dumps(result, indent=2))

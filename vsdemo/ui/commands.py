@@ -1,0 +1,127 @@
+"""UI -> loop: the locked :class:`Commands` object UI callbacks write, and the range checks every
+value from a client passes before it gets there (a client may send anything)."""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+TARGET_BOX_M = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 2.5))  # targets and hand goals are clamped into this box
+PUSH_MAX_N = 300.0
+PUSH_DURATION_S = 0.2
+# Gains the UI may set: (k range, damping ratio range, weight range).
+GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.0, 3.0), "w": (0.0, 3000.0)}
+GAIN_TASKS = ("gaze", "hand", "com", "base_orientation", "posture")
+# What the UI switches on and off. Tasks and constraints switch live; the modelling error
+# (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
+TOGGLES = ("gaze", "hand", "fov", "occlusion", "self_collision", "use_Le_dot", "model_error")
+
+
+class Commands:
+    """The only thing UI callbacks write: settings (latest value wins) and one-shot events.
+
+    Thread-safe; :meth:`take` hands both to the loop at the start of a tick and clears the
+    events. Keys: see :meth:`vsdemo.ui.runner.RealTimeRunner._apply_setting` and ``_apply_event``.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._settings: dict[Any, Any] = {}
+        self._events: list[tuple[str, Any]] = []
+
+    def set(self, key, value) -> None:
+        with self._lock:
+            self._settings[key] = value
+
+    def event(self, name: str, value: Any = None) -> None:
+        with self._lock:
+            self._events.append((name, value))
+
+    def put(self, message: tuple) -> None:
+        """Apply one ("set", key, value) or ("event", name, value) message (from a queue)."""
+        kind, key, value = message
+        if kind == "set":
+            self.set(key, value)
+        elif kind == "event":
+            self.event(key, value)
+
+    def take(self) -> tuple[dict, list]:
+        with self._lock:
+            settings, events = dict(self._settings), self._events
+            self._settings, self._events = {}, []
+            return settings, events
+
+
+class QueueCommands:
+    """The UI side of :class:`Commands` when the loop runs in a child process."""
+
+    def __init__(self, queue):
+        self._queue = queue
+
+    def set(self, key, value) -> None:
+        self._queue.put(("set", key, value))
+
+    def event(self, name: str, value: Any = None) -> None:
+        self._queue.put(("event", name, value))
+
+
+# ------------------------------------------------------------------------------ range checks
+
+
+def finite_vector(value, n: int) -> np.ndarray | None:
+    """``value`` as n finite floats, or None (wrong shape, NaN, not numbers)."""
+    try:
+        a = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        return None
+    return a
+
+
+def clamp_target(p) -> np.ndarray | None:
+    """A position from a client, clamped into TARGET_BOX_M; None if not 3 finite numbers."""
+    a = finite_vector(p, 3)
+    if a is None:
+        return None
+    return np.array([min(max(a[i], lo), hi) for i, (lo, hi) in enumerate(TARGET_BOX_M)])
+
+
+def clamp_gains(value) -> tuple[float, float, float] | None:
+    a = finite_vector(value, 3)
+    if a is None:
+        return None
+    return tuple(float(min(max(x, lo), hi)) for x, (lo, hi) in zip(a, GAIN_RANGES.values()))
+
+
+def clamp_push(value) -> np.ndarray | None:
+    """A push force [N] from a client, its norm capped at PUSH_MAX_N."""
+    f = finite_vector(value, 3)
+    if f is None:
+        return None
+    n = float(np.linalg.norm(f))
+    return f * (PUSH_MAX_N / n) if n > PUSH_MAX_N else f
+
+
+def hand_goal_from_client(value) -> tuple[tuple, tuple] | None:
+    """A PBVS goal (position, wxyz quaternion) from the gizmo -> (position_m, rpy_rad) as the
+    config stores goals (hand.goals), or None if it is not 3 + 4 finite numbers.
+
+    The orientation goes through roll-pitch-yaw here so that the goal the loop uses is exactly
+    the one a recorded config rebuilds (``rpyToMatrix(rpy)``): a recorded session replays
+    bit for bit."""
+    a = finite_vector(value, 7)
+    if a is None:
+        return None
+    p = clamp_target(a[:3])
+    w, x, y, z = a[3:]
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if norm < 1e-9:
+        return None
+    R = pin.Quaternion(w / norm, x / norm, y / norm, z / norm).toRotationMatrix()
+    rpy = pin.rpy.matrixToRpy(R)
+    return tuple(float(c) for c in p), tuple(float(c) for c in rpy)

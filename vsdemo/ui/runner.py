@@ -1,0 +1,437 @@
+"""The real-time loop of the UI: one ClosedLoop paced to the wall clock, driven by Commands.
+
+:class:`RealTimeRunner` sleeps to each 5 ms deadline, counts the ticks that end after theirs
+("deadline misses"; while the loop catches up after a long tick, e.g. a camera frame, the
+following ticks count too) and drops a backlog over MAX_LAG_S ("slips"). At the start of a
+tick it takes the UI's :class:`~vsdemo.ui.commands.Commands` (nothing else touches the loop);
+about SNAPSHOT_HZ times a second it publishes a :class:`~vsdemo.ui.snapshot.Snapshot`.
+
+Every build of a scenario uses the scenario's config with the UI's settings folded in (task and
+constraint toggles, gains): a recording made from it replays headless from its config alone.
+Between builds, toggles and gains act live where the part exists in the running loop; a part
+the loop was built without (or the modelling error, which changes the controller's model)
+needs a rebuild.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..config import ConfigError, RunConfig, available_scenarios, config_from_data, load_run_config, merge, to_plain
+from ..loop import ClosedLoop, hand_goal_pose
+from ..targets import Move, TargetScript
+from .commands import (GAIN_TASKS, PUSH_DURATION_S, TOGGLES, Commands, clamp_gains, clamp_push, clamp_target,
+                       hand_goal_from_client)
+from .recording import SessionRecording, replay_command
+from .snapshot import (ConvergenceWatch, Snapshot, fill_balance, fill_camera, fill_contacts, fill_controller,
+                       fill_gaze, fill_hand, fill_target, scene_objects)
+
+SNAPSHOT_HZ = 40.0         # loop -> UI snapshots (wall clock)
+MAX_LAG_S = 0.2            # further behind real time than this: drop the backlog (counted as a slip)
+STATS_WINDOW_TICKS = 1000  # tick-time percentiles over the last ticks
+
+# Where each toggle and each task's gains live in the config.
+CONFIG_SECTION = {
+    "gaze": ("gaze",), "hand": ("hand",), "fov": ("fov",), "occlusion": ("occlusion",),
+    "self_collision": ("controller", "self_collision"), "model_error": ("model_error",),
+    "com": ("controller", "com"), "base_orientation": ("controller", "base_orientation"),
+    "posture": ("controller", "posture"),
+}
+
+
+def available_toggles(cfg: RunConfig) -> dict[str, bool]:
+    """Which toggles make sense in a scenario: a task needs what it servoes, occlusion a wall,
+    the modelling error the hand task it is about (paper IV-B)."""
+    camera = cfg.camera.enabled
+    hand = camera and bool(cfg.hand.goals)
+    gaze = camera and cfg.target.enabled
+    return {"gaze": gaze, "hand": hand, "fov": camera and (cfg.target.enabled or cfg.landmark.enabled),
+            "occlusion": camera and cfg.wall.enabled, "self_collision": True,
+            "use_Le_dot": gaze or hand, "model_error": hand}
+
+
+def fold_settings(cfg: RunConfig, settings: dict) -> RunConfig:
+    """``cfg`` with the UI's toggles and gains written into its fields (raises ConfigError)."""
+    override: dict = {}
+
+    def put(section, values):
+        node = override
+        for key in section:
+            node = node.setdefault(key, {})
+        node.update(values)
+
+    for key, value in settings.items():
+        if key == "use_Le_dot":
+            put(("gaze",), {"use_Le_dot": value})
+            put(("hand",), {"use_Le_dot": value})
+        elif key in CONFIG_SECTION:
+            put(CONFIG_SECTION[key], {"enabled": value})
+        elif isinstance(key, tuple) and key[0] == "gains":
+            k, zeta, w = value
+            put(CONFIG_SECTION[key[1]], {"kp": k, "damping_ratio": zeta, "weight": w})
+    return config_from_data(merge(to_plain(cfg), override)) if override else cfg
+
+
+class RealTimeRunner:
+    """Runs one ClosedLoop in real time, applying :class:`Commands` and publishing snapshots."""
+
+    def __init__(self, cfg: RunConfig, commands: Commands, publish: Callable[[Snapshot], None],
+                 stop: threading.Event | Any, runs_dir: Path = Path("runs")):
+        self.scenario_cfg = cfg  # the scenario as started (command-line --set included)
+        self.cfg = cfg           # ... with the settings folded in: what the loop was built from
+        self.commands = commands
+        self.publish = publish
+        self.stop = stop
+        self.runs_dir = Path(runs_dir)
+        self.loop: ClosedLoop | None = None
+        self.paused = False
+        self.error = ""
+        self.notice = ""   # a non-fatal message for the UI (a scenario that did not build, ...)
+        self.seq = 0
+        self.settings: dict[Any, Any] = {}  # toggles and gains: folded into every build
+        self.build_count = 0
+        self.scene_objects: list = []
+        self.recording: SessionRecording | None = None
+        self.recorded = ""  # the last finished recording's folder
+        self._failed_parts: set[str] = set()
+        self._reset_stats()
+
+    # ------------------------------------------------------------------ stats
+
+    def _reset_stats(self) -> None:
+        self.deadline_misses = 0
+        self.slips = 0
+        self.tick_s: deque[float] = deque(maxlen=STATS_WINDOW_TICKS)
+        self.miss_times: deque[float] = deque()
+        self.rtf_samples: deque[tuple[float, float]] = deque()
+        self.watch = ConvergenceWatch()
+
+    def stats(self) -> dict:
+        ticks = np.asarray(self.tick_s) * 1e3
+        now = time.perf_counter()
+        while self.miss_times and self.miss_times[0] < now - 1.0:
+            self.miss_times.popleft()
+        rtf = float("nan")
+        if len(self.rtf_samples) >= 2:
+            (w0, s0), (w1, s1) = self.rtf_samples[0], self.rtf_samples[-1]
+            if w1 - w0 > 0.2:
+                rtf = (s1 - s0) / (w1 - w0)
+        return dict(
+            rtf=rtf, deadline_misses=self.deadline_misses, misses_last_s=len(self.miss_times),
+            slips=self.slips,
+            tick_ms_median=float(np.median(ticks)) if len(ticks) else float("nan"),
+            tick_ms_p99=float(np.percentile(ticks, 99)) if len(ticks) else float("nan"),
+        )
+
+    # ------------------------------------------------------------------ building
+
+    def build(self, scenario_cfg: RunConfig | None = None, settings: dict | None = None) -> bool:
+        """(Re)build the loop from a scenario's config with ``settings`` folded in. On failure
+        the running scenario (and its settings) stay and the notice says why; returns success."""
+        scenario_cfg = scenario_cfg or self.scenario_cfg
+        settings = self.settings if settings is None else settings
+        self._stop_recording()  # what was recorded so far replays as it is
+        self._publish_now(status="building")
+        try:
+            cfg = fold_settings(scenario_cfg, settings)
+            loop = ClosedLoop(cfg)
+        except Exception as exc:
+            self.notice = f"could not build scenario {scenario_cfg.scenario!r}: {exc}"
+            traceback.print_exc()
+            if self.loop is None:
+                self.error = self.notice
+            return False
+        loop.target_script = None  # the scripted motion is off until "play script"
+        if self.loop is not None:
+            self.loop.close()
+        self.loop, self.cfg, self.scenario_cfg, self.settings = loop, cfg, scenario_cfg, dict(settings)
+        self.build_count += 1
+        self.scene_objects = scene_objects(cfg)
+        self.error = self.notice = ""
+        self._reset_stats()
+        return True
+
+    def _task(self, name: str):
+        loop = self.loop
+        c = loop.controller
+        return {"gaze": loop.gaze, "hand": loop.hand, "com": c.com_task,
+                "base_orientation": c.base_task, "posture": c.posture_task}.get(name)
+
+    def gains(self) -> dict[str, tuple[float, float, float]]:
+        out = {}
+        for name in GAIN_TASKS:
+            task = self._task(name)
+            if task is not None:
+                zeta = task.kd / (2.0 * math.sqrt(task.kp)) if task.kp > 0 else 0.0
+                out[name] = (float(task.kp), float(zeta), float(task.weight))
+        return out
+
+    def _live_part(self, name: str):
+        """The running loop's object a toggle switches (None: not built)."""
+        loop = self.loop
+        return {"gaze": loop.gaze, "hand": loop.hand, "fov": loop.fov, "occlusion": loop.occlusion,
+                "self_collision": loop.controller.self_collision}.get(name)
+
+    def toggles(self) -> dict[str, bool | None]:
+        """Each toggle's state in the running loop; None where the scenario cannot have it."""
+        available = available_toggles(self.scenario_cfg)
+        out: dict[str, bool | None] = {}
+        for name in TOGGLES:
+            if not available[name]:
+                out[name] = None
+            elif name == "model_error":
+                out[name] = self.cfg.model_error.enabled
+            elif name == "use_Le_dot":
+                task = self.loop.gaze or self.loop.hand
+                out[name] = task.use_Le_dot if task is not None else self.cfg.gaze.use_Le_dot
+            else:
+                part = self._live_part(name)
+                out[name] = part is not None and part.enabled
+        return out
+
+    # ------------------------------------------------------------------ commands
+
+    def _apply(self) -> None:
+        settings, events = self.commands.take()
+        for key, value in settings.items():
+            try:
+                self._apply_setting(key, value)
+            except ConfigError as exc:
+                self.notice = str(exc)
+            except Exception as exc:  # a bad value from a client changes nothing
+                print(f"vsdemo ui: ignored setting {key!r}: {exc}", file=sys.stderr)
+        for name, value in events:
+            try:
+                self._apply_event(name, value)
+            except ConfigError as exc:
+                self.notice = str(exc)
+            except Exception as exc:
+                print(f"vsdemo ui: ignored event {name!r}: {exc}", file=sys.stderr)
+
+    def _apply_setting(self, key, value) -> None:
+        loop = self.loop
+        if key == "paused":
+            self.paused = bool(value)
+            return
+        if loop is None:
+            return
+        if key == "target":
+            p = clamp_target(value)
+            if p is not None and loop.cfg.target.enabled:
+                loop.target_script = None  # the user took over the target
+                loop.sim.move_target(p)
+                if self.recording is not None:
+                    self.recording.target_moved(loop.t, p)
+        elif key == "hand_goal":
+            goal = hand_goal_from_client(value)
+            if goal is not None and loop.hand is not None:
+                loop.hand_goals = [(0.0, hand_goal_pose(*goal))]  # the user's goal replaces the script
+                if self.recording is not None:
+                    self.recording.hand_goal_moved(loop.t, *goal)
+        elif self.recording is not None and (key in TOGGLES or isinstance(key, tuple)):
+            self.notice = "toggles and gains are locked while recording (the recording's config holds them)"
+        elif key in TOGGLES:
+            self._toggle(key, bool(value))
+        elif isinstance(key, tuple) and len(key) == 2 and key[0] == "gains" and key[1] in GAIN_TASKS:
+            gains = clamp_gains(value)
+            task = self._task(key[1])
+            if gains is None or task is None:
+                return
+            self.settings[key] = gains
+            k, zeta, w = gains
+            task.kp, task.kd, task.weight = k, 2.0 * zeta * math.sqrt(k), w
+
+    def _toggle(self, name: str, on: bool) -> None:
+        """Switch a task or constraint live; a part the loop lacks, or the model error: rebuild."""
+        if not available_toggles(self.scenario_cfg)[name] or self.toggles()[name] == on:
+            return
+        part = self._live_part(name)
+        if name == "use_Le_dot":
+            self.settings[name] = on
+            for task in (self.loop.gaze, self.loop.hand):
+                if task is not None:
+                    task.use_Le_dot = on
+        elif part is not None:
+            self.settings[name] = on
+            part.enabled = on
+        else:
+            settings = {**self.settings, name: on}
+            if self.build(settings=settings):
+                self.notice = f"rebuilt the scenario with {name.replace('_', ' ')} {'on' if on else 'off'}"
+
+    def _apply_event(self, name: str, value) -> None:
+        loop = self.loop
+        if name == "reset":
+            self.build()
+        elif name == "scenario":
+            if value not in available_scenarios():
+                return
+            cfg = self.scenario_cfg if value == self.scenario_cfg.scenario else load_run_config(value)
+            self.build(cfg, settings={})  # a new scenario starts from its own config
+        elif name == "record":
+            self._start_recording() if value else self._stop_recording()
+        elif loop is None:
+            return
+        elif name == "push":
+            f = clamp_push(value)
+            if f is None:
+                return
+            if self.recording is not None:
+                if not self.recording.can_push:
+                    self.notice = "a recording holds one push (its config has one push section)"
+                    return
+                self.recording.pushed(loop.t, f, PUSH_DURATION_S)
+            loop.sim.push(f, PUSH_DURATION_S)
+        elif name == "play_script" and loop.cfg.target.enabled:
+            t, tc = loop.t, loop.cfg.target
+            loop.target_script = TargetScript(tc.start_m, [Move(m.t_s + t, m.position_m, m.duration_s) for m in tc.moves])
+            loop.sim.move_target(tc.start_m)
+            if self.recording is not None:
+                self.recording.script_played(t, tc.start_m, tc.moves)
+        elif name == "target_home" and loop.cfg.target.enabled:
+            loop.target_script = None
+            loop.sim.move_target(loop.cfg.target.start_m)
+            if self.recording is not None:
+                self.recording.target_moved(loop.t, loop.cfg.target.start_m)
+
+    # ------------------------------------------------------------------ recording
+
+    def _start_recording(self) -> None:
+        """Rebuild the scenario (a recording starts at tick 0, as its replay will) and record."""
+        if self.recording is not None or not self.build():
+            return
+        try:
+            self.recording = SessionRecording(self.loop, self.runs_dir)
+        except OSError as exc:
+            self.notice = f"cannot record into {self.runs_dir}: {exc}"
+
+    def _stop_recording(self, reason: str = "") -> None:
+        recording, self.recording = self.recording, None
+        if recording is None:
+            return
+        try:
+            recording.finish(reason)
+            self.recorded = str(recording.out_dir)
+            self.notice = f"recorded {recording.out_dir}; replay: {replay_command(recording.out_dir)}"
+        except Exception as exc:
+            traceback.print_exc()
+            self.notice = f"the recording in {recording.out_dir} could not be finished: {exc}"
+
+    # ------------------------------------------------------------------ snapshot
+
+    def snapshot(self, status: str | None = None) -> Snapshot:
+        self.seq += 1
+        loop = self.loop
+        s = Snapshot(seq=self.seq, scenario=self.scenario_cfg.scenario, error=self.error, notice=self.notice,
+                     recorded=self.recorded, **self.stats())
+        if status is not None:
+            s.status = status
+        elif self.error:
+            s.status = "error"
+        else:
+            s.status = "paused" if self.paused else "running"
+        if loop is None:
+            return s
+        s.t = loop.t
+        state = loop.last_state if loop.last_state is not None else loop.sim.read_state()
+        s.q = state.q.copy()
+        s.build, s.scene_objects = self.build_count, self.scene_objects
+        if self.recording is not None:
+            s.recording, s.recording_s = str(self.recording.out_dir), loop.t
+            s.pushes_left = int(self.recording.can_push)
+        # The rest is for display only: a part that fails must not stop the snapshots, so each
+        # part is guarded and the first failure is printed once.
+        parts = (self._fill_controls, fill_target, fill_camera, self._fill_gaze, fill_hand, fill_balance,
+                 fill_contacts, fill_controller)
+        for part in parts:
+            try:
+                part(loop, s)
+            except Exception as exc:
+                name = part.__name__.removeprefix("_").removeprefix("fill_")
+                if name not in self._failed_parts:
+                    self._failed_parts.add(name)
+                    traceback.print_exc()
+                s.notice = s.notice or f"display of {name} failed: {exc!r}"
+        return s
+
+    def _fill_controls(self, loop, s: Snapshot) -> None:
+        s.gains, s.toggles = self.gains(), self.toggles()
+
+    def _fill_gaze(self, loop, s: Snapshot) -> None:
+        fill_gaze(loop, s, self.watch)
+
+    def _publish_now(self, status: str | None = None) -> None:
+        try:
+            self.publish(self.snapshot(status))
+        except Exception:
+            traceback.print_exc()
+
+    # ------------------------------------------------------------------ the loop
+
+    def tick(self) -> None:
+        """One control period of the loop (and of the recording)."""
+        loop = self.loop
+        loop.step()
+        if loop.cfg.target.enabled:
+            self.watch.target_at(loop.t, loop.sim.target_position())
+        if self.recording is not None:
+            self.recording.after_tick()
+            if loop.monitor.fall.fell:
+                self._stop_recording("fell")
+
+    def run(self) -> None:
+        self.build()
+        period_pub = 1.0 / SNAPSHOT_HZ
+        next_pub = time.perf_counter()
+        deadline = None
+        while not self.stop.is_set():
+            self._apply()
+            now = time.perf_counter()
+            if self.loop is None or self.paused or self.error:
+                deadline = None
+                if now >= next_pub:
+                    self._publish_now()
+                    next_pub = now + period_pub
+                time.sleep(0.01)
+                continue
+            if deadline is None:  # (re)start the clock
+                deadline = now + self.loop.dt
+                self.rtf_samples.clear()
+            t0 = time.perf_counter()
+            try:
+                self.tick()
+            except Exception as exc:
+                self.error = f"simulation error at t = {self.loop.t:.2f} s: {exc}; press Reset"
+                traceback.print_exc()
+                self._stop_recording(f"error: {exc}")
+                continue
+            t1 = time.perf_counter()
+            self.tick_s.append(t1 - t0)
+            if t1 > deadline:
+                self.deadline_misses += 1
+                self.miss_times.append(t1)
+                if t1 - deadline > MAX_LAG_S:  # hopelessly behind: drop the backlog
+                    self.slips += 1
+                    deadline = t1
+            if t1 >= next_pub:
+                self.rtf_samples.append((t1, self.loop.t))
+                while len(self.rtf_samples) > 2 and self.rtf_samples[0][0] < t1 - 2.0:
+                    self.rtf_samples.popleft()
+                self._publish_now()
+                next_pub = t1 + period_pub
+            wait = deadline - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            deadline += self.loop.dt
+        self._stop_recording()
+        if self.loop is not None:
+            self.loop.close()

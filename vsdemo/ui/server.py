@@ -1,0 +1,118 @@
+"""Serving the UI: check the port, start the loop's backend and the viser server, run until
+Ctrl-C (exit 0); ``python -m vsdemo.ui`` for a quick start without app.py."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable
+
+from ..config import ConfigError, RunConfig, load_run_config
+
+if TYPE_CHECKING:
+    from .viser_app import App
+
+
+def port_available(host: str, port: int) -> bool:
+    """True if (host, port) can be bound now (viser would silently take the next port)."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror:
+        return False
+    for family, socktype, proto, _, addr in infos:
+        with socket.socket(family, socktype, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(addr)
+            except OSError:
+                return False
+    return True
+
+
+def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend: str = "process",
+           runs_dir: Path = Path("runs"), ready: Callable[[App], None] | None = None,
+           stop: threading.Event | None = None) -> int:
+    """Serve the interactive UI until Ctrl-C (exit 0). A port in use: one line, exit 2.
+
+    backend: "process" (the loop in a child process, the default) or "thread" (one process);
+    runs_dir: where the record button creates its folders.
+    ready(app) is called once the server is up; setting ``stop`` ends the UI like Ctrl-C
+    (both for tests and measurements that run the UI in a thread).
+    """
+    if not 0 < port < 65536:
+        print(f"error: --port must be in 1..65535, got {port}", file=sys.stderr)
+        return 2
+    if not port_available(host, port):
+        print(f"error: cannot serve the UI on {host}:{port}: the port is in use (or the address is "
+              "not this machine's); choose another with --port", file=sys.stderr)
+        return 2
+    # Imported only now: a port in use must give its one line before PyBullet prints its banner.
+    import viser
+
+    from .backends import ProcessBackend, ThreadBackend
+    from .viser_app import App
+
+    sim = server = app = None
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        # Ctrl-C and SIGTERM end the UI cleanly (KeyboardInterrupt below), also when the shell
+        # started it with SIGINT ignored (a background job of a non-interactive shell).
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, signal.default_int_handler)
+    try:
+        sim = (ProcessBackend if backend == "process" else ThreadBackend)(cfg, runs_dir)
+        sim.start()
+        server = viser.ViserServer(host=host, port=port, verbose=False)
+        if server.get_port() != port:  # lost a race for the port
+            print(f"error: cannot serve the UI on {host}:{port}: the port is in use; choose another "
+                  "with --port", file=sys.stderr)
+            return 2
+        app = App(server, sim, cfg)
+        app.start()
+        shown = "localhost" if host in ("127.0.0.1", "::1") else host
+        where = "a child process" if sim.name == "process" else "a thread"
+        print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in {where}; Ctrl-C to quit)",
+              flush=True)
+        if ready is not None:
+            ready(app)
+        while sim.alive():
+            if stop is not None and stop.wait(0.2):
+                return 0
+            if stop is None:
+                time.sleep(0.2)
+        print("error: the simulation process stopped unexpectedly", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if app is not None:
+            app.stop()
+        if sim is not None:
+            sim.stop()
+        if server is not None:
+            server.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m vsdemo.ui [--scenario gaze] [--port 8080]`` (app.py wires the same entry point)."""
+    p = argparse.ArgumentParser(prog="python -m vsdemo.ui")
+    p.add_argument("--scenario", default="gaze")
+    p.add_argument("--set", dest="assignments", action="append", default=[])
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument("--backend", choices=("process", "thread"), default="process")
+    args = p.parse_args(argv)
+    try:
+        cfg = load_run_config(args.scenario, assignments=args.assignments)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return run_ui(cfg, args.host, args.port, backend=args.backend)
+

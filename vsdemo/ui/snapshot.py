@@ -1,0 +1,228 @@
+"""Loop -> UI: the plain-data :class:`Snapshot` of one moment of the loop (pickled across
+processes, newest only)."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class Snapshot:
+    """What the UI needs of one moment of the loop; plain data (pickled across processes)."""
+
+    seq: int = 0
+    scenario: str = ""
+    status: str = "starting"           # starting | running | paused | building | error
+    error: str = ""                     # fatal for this scenario: Reset or choose another
+    notice: str = ""                    # non-fatal (e.g. a scenario that did not build)
+    t: float = 0.0
+    q: np.ndarray | None = None         # sim truth: base position, quaternion xyzw, joints
+    target_m: np.ndarray | None = None  # the sphere's position in the simulator
+    target_home_m: tuple = (0.0, 0.0, 0.0)
+    script_playing: bool = False
+    has_camera: bool = False
+    image: np.ndarray | None = None     # (H, W, 3) uint8, the robot's latest camera frame
+    frame: int = 0
+    T_world_camera: np.ndarray | None = None
+    target_px: tuple | None = None      # detected target centre [px] in the latest frame
+    target_radius_px: float = 0.0
+    desired_px: tuple | None = None
+    gaze_on: bool = False
+    gaze_use_Le_dot: bool = True
+    gaze_error_px: tuple | None = None  # the controller's current feature error, in pixels
+    gaze_state: str = "off"             # off | converged | converging | not converging | not visible
+    com_m: np.ndarray | None = None
+    support_hull_xy: np.ndarray | None = None
+    balance_margin_m: float = float("nan")
+    contact_points_m: np.ndarray | None = None  # (n, 3) sole corners (controller's model)
+    contact_forces_N: np.ndarray | None = None  # (n, 3) the QP's forces at them
+    hand_goal: np.ndarray | None = None         # (4, 4) PBVS goal frame, when the hand task is on
+    hand_state: str = "off"                     # off | converged | converging | not visible
+    hand_error: tuple | None = None             # (position [m], angle [rad]) from the camera's estimate
+    toggles: dict = field(default_factory=dict)  # TOGGLES name -> on/off, None: not in this scenario
+    recording: str = ""                         # the folder being recorded into ("" = not recording)
+    recording_s: float = 0.0                    # sim seconds recorded so far
+    recorded: str = ""                          # the folder of the last finished recording
+    pushes_left: int = 1                        # pushes a recording can still take (its config holds one)
+    fell: bool = False
+    fall_reason: str = ""
+    rtf: float = float("nan")
+    deadline_misses: int = 0
+    misses_last_s: int = 0
+    slips: int = 0
+    tick_ms_median: float = float("nan")
+    tick_ms_p99: float = float("nan")
+    controller_ms: float = float("nan")
+    qp_failures: int = 0
+    gains: dict = field(default_factory=dict)   # task -> (k, zeta, w) currently in the loop
+    camera: Any = None                          # the PinholeCamera (for the overlay)
+    image_points: list = field(default_factory=list)  # other detected spheres (u, v, colour, label)
+    bounds_px: dict | None = None               # field-of-view constraint rectangles, if any
+    build: int = 0                              # counts scenario (re)builds
+    scene_objects: list = field(default_factory=list)  # static bodies: ("box", centre, half, rgba) |
+                                                # ("sphere", centre, radius, rgba)
+
+
+# ------------------------------------------------------------------------------ filling one
+
+
+NOT_CONVERGING_AFTER_S = 1.5  # after a target move, an error that stopped shrinking for this long
+
+
+class ConvergenceWatch:
+    """Says whether the gaze is converging: after a target move, an error that has not shrunk
+    by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance wins)."""
+
+    def __init__(self):
+        self.history: deque[tuple[float, float]] = deque()
+        self.last_move_t = 0.0
+        self._last_target = None
+
+    def target_at(self, t: float, position_m: np.ndarray) -> None:
+        if self._last_target is None or np.linalg.norm(position_m - self._last_target) > 1e-4:
+            self.last_move_t = t
+            self.history.clear()
+        self._last_target = position_m
+
+    def state(self, t: float, error_norm: float, converged_below: float) -> str:
+        hist = self.history
+        hist.append((t, error_norm))
+        while hist and hist[0][0] < t - NOT_CONVERGING_AFTER_S:
+            hist.popleft()
+        if error_norm < converged_below:
+            return "converged"
+        if t - self.last_move_t < NOT_CONVERGING_AFTER_S or len(hist) < 2:
+            return "converging"
+        return "converging" if error_norm < 0.8 * hist[0][1] else "not converging"
+
+
+def scene_objects(cfg) -> list:
+    """The static bodies a scenario adds to the world (wall, landmark), for the 3D view."""
+    from ..loop import WALL_RGBA
+    from ..vision import MARKER_RGB
+
+    def rgb(c):
+        return tuple(int(round(255 * x)) for x in c[:3])
+
+    objects = []
+    if cfg.wall.enabled:
+        objects.append(("box", tuple(cfg.wall.center_m), tuple(cfg.wall.half_extents_m), rgb(WALL_RGBA)))
+    lm = cfg.landmark
+    if lm.enabled:
+        objects.append(("sphere", tuple(lm.position_m), float(lm.radius_m), rgb(MARKER_RGB[lm.color])))
+    return objects
+
+
+def fill_target(loop, s: Snapshot) -> None:
+    if loop.cfg.target.enabled:
+        s.target_m = loop.sim.target_position()
+        s.target_home_m = tuple(loop.cfg.target.start_m)
+        s.script_playing = loop.target_script is not None
+
+
+def fill_camera(loop, s: Snapshot) -> None:
+    """The robot's camera frame, what OpenCV found in it, and the visibility constraints'
+    margins and projected occluder points (paper Sec. III) for the overlay."""
+    if loop.camera is None:
+        return
+    s.has_camera = True
+    s.camera = loop.camera
+    s.T_world_camera = loop.true_camera_placement().homogeneous
+    per = loop.perception
+    if per.last_image is not None:
+        s.image, s.frame = per.last_image.rgb, per.frames
+    m = per.measurements.get("target")
+    if m is not None and m.detected:
+        s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)
+    s.image_points = [(float(m.u_px), float(m.v_px), "green", name) for name, m in per.measurements.items()
+                      if name != "target" and m is not None and m.detected]
+    bounds = [b for b in (loop.fov, loop.occlusion) if b is not None and b.enabled]
+    if bounds:
+        W, H = loop.camera.width, loop.camera.height
+
+        def inset(d):
+            return (d, d, W - 1 - d, H - 1 - d)
+
+        b = bounds[0]
+        s.bounds_px = {"image": inset(0.0), "safety": inset(b.safety_px), "interactive": inset(b.interactive_px),
+                       "active": any(bool(np.any(c.active)) for c in bounds)}
+    if loop.occlusion is not None and loop.occlusion.enabled:
+        # the occluder's edge points where the controller's model projects them: in the image,
+        # they are about to be pushed out
+        for x, y, Z in np.asarray(loop.occlusion.projected, dtype=float):
+            if np.isfinite(x) and np.isfinite(y) and Z > 0:
+                u, v = (float(c) for c in loop.camera.normalized_to_pixel(x, y))
+                if -0.5 <= u <= loop.camera.width - 0.5 and -0.5 <= v <= loop.camera.height - 0.5:
+                    s.image_points.append((u, v, "magenta", ""))
+
+
+def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
+    g = loop.gaze
+    if g is None:
+        return
+    s.gaze_on, s.gaze_use_Le_dot = g.enabled, g.use_Le_dot
+    s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
+    if not g.enabled:
+        return
+    if not g.visible:
+        s.gaze_state = "not visible"
+        return
+    e = g.error()
+    s.gaze_error_px = (float(e[0] * loop.camera.fx), float(e[1] * loop.camera.fy))
+    s.gaze_state = watch.state(loop.t, float(np.max(np.abs(e))), loop.cfg.gaze.converged_below)
+
+
+def fill_hand(loop, s: Snapshot) -> None:
+    h = loop.hand
+    if h is None:
+        return
+    s.hand_goal = loop.hand_goal(loop.t).homogeneous
+    if not h.enabled:
+        return
+    if not h.visible:
+        s.hand_state = "not visible"
+        return
+    e = h.error()
+    s.hand_error = (float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])))
+    c = loop.cfg.hand
+    done = s.hand_error[0] < c.converged_below_m and s.hand_error[1] < c.converged_below_rad
+    s.hand_state = "converged" if done else "converging"
+
+
+def fill_balance(loop, s: Snapshot) -> None:
+    from ..loop import signed_distance_in_hull
+
+    sim = loop.sim
+    s.com_m = sim.com_position()
+    corners = sim.sole_corner_positions_in_contact()
+    if len(corners) >= 3:
+        s.support_hull_xy = cv2.convexHull(corners[:, :2].astype(np.float32))[:, 0, :].astype(float)
+        s.balance_margin_m = signed_distance_in_hull(s.com_m[:2], corners[:, :2])
+    s.fell, s.fall_reason = loop.monitor.fall.fell, loop.monitor.fall.reason
+
+
+def fill_contacts(loop, s: Snapshot) -> None:
+    cmd = loop.last_command
+    if cmd is None:
+        return
+    c = loop.controller
+    pts = []
+    for foot in c.contacts.feet:
+        cp = c.contacts.points[foot]
+        T = c.state.placement(cp.frame_id)
+        pts.extend(T.act(np.asarray(corner)) for corner in cp.corners_in_frame)
+    s.contact_points_m = np.array(pts)
+    s.contact_forces_N = np.asarray(cmd.forces_N).reshape(-1, 3).copy()
+
+
+def fill_controller(loop, s: Snapshot) -> None:
+    stats = loop.controller.stats
+    recent = stats.timings.array()[-200:]  # median of the last 200 ticks: one tick jumps with the load
+    if len(recent):
+        s.controller_ms = float(np.median(recent.sum(axis=1))) * 1e3
+    s.qp_failures = stats.qp_failures

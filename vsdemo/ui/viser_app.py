@@ -1,0 +1,662 @@
+"""The viser app: the 3D scene, the panels and the controls of one server, and the thread that
+streams the newest snapshot to the browsers at its own rates (robot SCENE_HZ, camera IMAGE_HZ,
+plot and status STATUS_HZ), batched in ``server.atomic()``; with no browser connected it does not
+stream at all. All tabs share one scene and one set of controls. Callbacks only write commands
+(range-checked first: a client may send anything)."""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+import traceback
+from collections import deque
+
+import numpy as np
+
+from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
+from .commands import GAIN_RANGES, GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target
+from .panel import camera_panel_image, placeholder_image
+from .runner import available_toggles
+from .snapshot import Snapshot
+
+SCENE_HZ = 30.0           # robot, target, CoM, forces in the 3D view
+IMAGE_HZ = 12.0           # camera panel
+STATUS_HZ = 5.0           # status text and the gaze error plot
+PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
+FORCE_ARROW_M_PER_N = 0.002
+INITIAL_CAMERA_POSITION = (3.7, -0.25, 1.6)  # the browser's initial view (tests project with it)
+INITIAL_CAMERA_LOOK_AT = (0.7, 0.5, 0.8)
+INITIAL_CAMERA_FOV_RAD = math.radians(50.0)
+TOGGLE_LABELS = {
+    "gaze": "Gaze task (IBVS, eq. 14)", "hand": "Hand task (PBVS, eq. 14)",
+    "fov": "Field of view (eq. 23)", "occlusion": "Occlusion avoidance (eq. 24)",
+    "self_collision": "Self-collision", "use_Le_dot": "L̇e term (eq. 14)",
+    "model_error": "Modelling error (IV-B, rebuilds)",
+}
+
+INSTRUCTIONS = (
+    "**Drag the gizmo** (arrows or planes) to move the red target: the robot's gaze "
+    "follows it with its whole body while balance stays a hard constraint. Targets out of "
+    "reach or behind the robot are fine: the status says the gaze is not converging. "
+    "With the hand task on, the second gizmo (with rings) is the hand's goal pose. "
+    "**Record** restarts the scenario and saves the session under runs/ as a headless run "
+    "(replayable). Orbit: left-drag · pan: right-drag · zoom: wheel."
+)
+
+
+def _wxyz(quat_xyzw) -> np.ndarray:
+    x, y, z, w = quat_xyzw
+    return np.array([w, x, y, z])
+
+
+def _rot_to_wxyz(R: np.ndarray) -> np.ndarray:
+    import viser.transforms as vtf
+
+    return vtf.SO3.from_matrix(R).wxyz
+
+
+class _FastViserUrdf:
+    """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 44 of 63),
+    quaternions computed for all of them at once, and a frame is sent only when it moved.
+
+    ViserUrdf.update_cfg sets every frame (fixed joints included) one by one: ~11 ms per call
+    for JVRC-1, of which ~7 ms are viser's setters and ~4 ms per-frame rotation conversions.
+    """
+
+    POSITION_TOL_M = 1e-5
+    ANGLE_TOL_RAD = 1e-4
+
+    def __init__(self, server, urdf, root_node_name: str):
+        from viser.extras import ViserUrdf
+
+        self.viser_urdf = ViserUrdf(server, urdf, root_node_name=root_node_name)
+        self.urdf = urdf
+        self._moving = [
+            (joint, frame)
+            for joint, frame in zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
+            if joint.type != "fixed"
+        ]
+        self._pos = None
+        self._quat = None
+
+    def update_cfg(self, cfg: np.ndarray) -> int:
+        """Set the joint angles (yourdfpy's actuated order); returns how many frames were sent."""
+        from scipy.spatial.transform import Rotation
+
+        urdf = self.urdf
+        urdf.update_cfg(cfg)
+        T = np.stack([urdf.get_transform(joint.child, joint.parent) for joint, _ in self._moving])
+        pos = T[:, :3, 3]
+        xyzw = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+        wxyz = np.c_[xyzw[:, 3], xyzw[:, :3]]
+        if self._pos is None:
+            changed = np.ones(len(pos), dtype=bool)
+        else:
+            dot = np.abs(np.einsum("ij,ij->i", wxyz, self._quat))
+            changed = (np.abs(pos - self._pos).max(axis=1) > self.POSITION_TOL_M) | (
+                dot < math.cos(self.ANGLE_TOL_RAD / 2))
+        for i in np.flatnonzero(changed):
+            frame = self._moving[i][1]
+            frame.wxyz = wxyz[i]
+            frame.position = pos[i]
+        if self._pos is None:
+            self._pos, self._quat = pos, wxyz
+        else:
+            self._pos[changed], self._quat[changed] = pos[changed], wxyz[changed]
+        return int(changed.sum())
+
+
+class App:
+    """The scene, the GUI and the streaming thread of one viser server."""
+
+    def __init__(self, server, backend, cfg: RunConfig):
+        import viser
+        import yourdfpy
+
+        from ..robot import load_robot
+
+        self.server = server
+        self.backend = backend
+        self.cfg = cfg
+        self.commands = backend.commands
+        self._lock = threading.Lock()
+        robot = load_robot(cfg.robot)
+        self.joint_names = list(robot.joint_names)
+        self.camera_fov_y = 2.0 * math.atan(math.tan(robot.cfg.camera_horizontal_fov_rad / 2) * 3 / 4)
+
+        scene, gui = server.scene, server.gui
+        scene.configure_environment_map(hdri=None)  # the HDRI freezes software WebGL for seconds
+        # Without the environment map only the directional lights remain: faces turned away from
+        # them (the wall) render black. A hemisphere light gives every face some light.
+        scene.add_light_hemisphere("/hemisphere_light", sky_color=(255, 255, 255), ground_color=(150, 150, 150),
+                                   intensity=1.2)
+        scene.set_up_direction("+z")
+        server.initial_camera.position = INITIAL_CAMERA_POSITION
+        server.initial_camera.look_at = INITIAL_CAMERA_LOOK_AT
+        server.initial_camera.fov = INITIAL_CAMERA_FOV_RAD
+        gui.configure_theme(control_width="large", show_share_button=False,
+                            brand_color=(200, 60, 40),
+                            titlebar_content=None)
+
+        # ---------------------------------------------------------------- scene
+        scene.add_box("/floor", dimensions=(8.0, 8.0, 0.02), color=(188, 190, 196), position=(0, 0, -0.0105),
+                      cast_shadow=False, receive_shadow=True)
+        scene.add_grid("/floor_grid", width=8.0, height=8.0, cell_size=0.25, section_size=1.0,
+                       position=(0, 0, 0.001), cell_color=(170, 172, 178), section_color=(120, 122, 128),
+                       shadow_opacity=0.0)
+        self.robot_root = scene.add_frame("/robot", show_axes=False)
+        urdf = yourdfpy.URDF.load(
+            str(robot.urdf_path), build_scene_graph=True, load_meshes=True,
+            build_collision_scene_graph=False, load_collision_meshes=False,
+            filename_handler=lambda fname: fname if os.path.isabs(fname) else str(robot.urdf_path.parent / fname),
+        )
+        self.urdf = _FastViserUrdf(server, urdf, "/robot")
+        names = list(urdf.actuated_joint_names)
+        index = {n: i for i, n in enumerate(self.joint_names)}
+        self._urdf_from_robot = np.array([index.get(n, -1) for n in names])
+        self._urdf_cfg = np.zeros(len(names))
+        self.target_sphere = scene.add_icosphere("/target", radius=cfg.target.radius_m, color=(230, 20, 20),
+                                                 subdivisions=3, visible=cfg.target.enabled,
+                                                 position=cfg.target.start_m)
+        self.gizmo = scene.add_transform_controls(
+            "/target_gizmo", scale=0.3, disable_rotations=True, position=cfg.target.start_m,
+            visible=cfg.target.enabled, depth_test=False, line_width=3.0,
+        )
+        self._dragging = False
+        self.gizmo.on_update(self._on_gizmo)
+        # The PBVS hand goal frame d: its own gizmo, with rotations (a pose goal).
+        self.hand_gizmo = scene.add_transform_controls(
+            "/hand_goal", scale=0.18, visible=False, depth_test=False, line_width=2.5,
+        )
+        scene.add_frame("/hand_goal/axes", axes_length=0.1, axes_radius=0.005)
+        self._dragging_hand = False
+        self.hand_gizmo.on_update(self._on_hand_gizmo)
+        self.frustum = scene.add_camera_frustum("/head_camera", fov=self.camera_fov_y, aspect=4 / 3, scale=0.12,
+                                                color=(30, 110, 230), thickness=0.006, visible=False)
+        self.com_sphere = scene.add_icosphere("/com", radius=0.025, color=(250, 200, 0), visible=False)
+        self.com_ground = scene.add_icosphere("/com_ground", radius=0.015, color=(250, 200, 0), visible=False)
+        self.com_line = scene.add_line_segments("/com_line", np.zeros((1, 2, 3)), (250, 200, 0), thickness=2.0,
+                                                thickness_units="screen", visible=False)
+        self.polygon = scene.add_line_segments("/support_polygon", np.zeros((1, 2, 3)), (20, 160, 60),
+                                               thickness=3.0, thickness_units="screen", visible=False)
+        self.forces = scene.add_arrows("/contact_forces", np.zeros((1, 2, 3)), (40, 90, 255),
+                                       shaft_radius=0.004, head_radius=0.010, head_length=0.025, visible=False)
+        self.gaze_line = scene.add_line_segments("/gaze_line", np.zeros((1, 2, 3)), (230, 20, 20),
+                                                 thickness=2.0, thickness_units="screen", visible=False)
+
+        # ---------------------------------------------------------------- left panel: camera, plot, status
+        panel = gui.add_panel()
+        with panel.add_tab("Robot camera", viser.Icon.CAMERA):
+            self.image = gui.add_image(placeholder_image("starting the simulation..."), label=None,
+                                       format="jpeg", jpeg_quality=85)
+            legend = ("green circle: the target found by OpenCV; white cross: the desired point s*; "
+                      "rectangles: the image bound's safety and interactive margins; magenta: the wall's "
+                      "edge points as the controller projects them")
+            self.camera_caption = gui.add_markdown(
+                f"<sub>The robot's head camera as the controller sees it (PyBullet CPU renderer, "
+                f"shown x2); {legend}.</sub>")
+            self.status_md = gui.add_markdown("")
+            self.plot = gui.add_uplot(
+                data=(np.zeros(2), np.full(2, np.nan), np.full(2, np.nan)),
+                series=({"label": "t [s]"}, {"label": "e_u [px]", "stroke": "#d62728", "width": 2},
+                        {"label": "e_v [px]", "stroke": "#1f77b4", "width": 2}),
+                title="Gaze error (image point − desired)",
+                scales={"x": {"time": False}},
+                aspect=2.2,
+            )
+        panel.dock_left()
+        panel.set_width(400)
+        gui.main_panel.dock_right()  # the 3D view gets the space between the two panels
+        gui.main_panel.set_width(380)
+
+        # ---------------------------------------------------------------- right panel: controls
+        gui.add_markdown("#### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "
+                         "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
+        self.alert = gui.add_markdown("")
+        gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
+        with gui.add_folder("Run"):
+            scenarios = available_scenarios()
+            self.scenario = gui.add_dropdown("Scenario", options=scenarios,
+                                             initial_value=cfg.scenario if cfg.scenario in scenarios else scenarios[0])
+            self.scenario.on_update(self._on_scenario)
+            self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            self.pause_button.on_click(self._on_pause)
+            self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="red")
+            self.reset_button.on_click(lambda _: self._on_reset())
+            self.home_button = gui.add_button("Bring the marker back", icon=viser.Icon.TARGET)
+            self.home_button.on_click(lambda _: self._on_home())
+            self.script_button = gui.add_button("Play script", icon=viser.Icon.PLAYER_PLAY)
+            self.script_button.on_click(lambda _: self.commands.event("play_script"))
+            self.record_button = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD)
+            self.record_button.on_click(lambda _: self._on_record())
+        self._recording = False
+        with gui.add_folder("Tasks and constraints"):
+            self.toggles = {}
+            for name in TOGGLES:
+                box = gui.add_checkbox(TOGGLE_LABELS[name], initial_value=False, disabled=True)
+                box.on_update(lambda event, name=name: self._on_toggle(name, event))
+                self.toggles[name] = box
+            self._show_toggles(self._config_toggles(cfg))
+            self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
+            self.gain_task.on_update(lambda _: self._show_gains())
+            (klo, khi), (zlo, zhi), (wlo, whi) = GAIN_RANGES.values()
+            self.k_slider = gui.add_slider("Stiffness k [1/s²]", min=klo, max=khi, step=0.5, initial_value=20.0)
+            self.zeta_slider = gui.add_slider("Damping ratio ζ", min=zlo, max=zhi, step=0.05, initial_value=1.0)
+            self.w_slider = gui.add_slider("Weight w", min=wlo, max=whi, step=1.0, initial_value=100.0)
+            for s in (self.k_slider, self.zeta_slider, self.w_slider):
+                s.on_update(self._on_gain)
+        with gui.add_folder("Push the robot"):
+            self.push_dir = gui.add_dropdown("Direction", options=("left", "right", "forward", "backward"),
+                                             initial_value="left")
+            self.push_force = gui.add_slider("Force [N]", min=0.0, max=PUSH_MAX_N, step=5.0, initial_value=60.0)
+            self.push_button = gui.add_button("Push (0.2 s on the torso)", icon=viser.Icon.HAND_STOP)
+            self.push_button.on_click(lambda _: self._on_push())
+        with gui.add_folder("Show", expand_by_default=False):
+            self.show_forces = gui.add_checkbox("Contact forces (QP)", initial_value=True)
+            self.show_com = gui.add_checkbox("CoM and support polygon", initial_value=True)
+            self.show_frustum = gui.add_checkbox("Camera frustum", initial_value=True)
+
+        self._gains: dict[str, tuple[float, float, float]] = self._config_gains(cfg)
+        self._suppress_gain_events = False
+        self._show_gains()
+        self._paused = False
+        self._last_scene_seq = -1
+        self._last_frame = -1
+        self._last_status = 0.0
+        self._last_image_t = 0.0
+        self._plot_hist: deque = deque()
+        self._plot_last_t = -1.0
+        self._shown_scenario = cfg.scenario
+        self._shown_build = -1
+        self._object_handles: list = []
+        self._stop = threading.Event()
+        self.scene_update_s: deque[float] = deque(maxlen=300)
+        self.updates = {"scene": 0, "image": 0, "status": 0}  # counts (rates for tests/measurements)
+        self._thread = threading.Thread(target=self._stream, name="vsdemo-stream", daemon=True)
+
+    # ------------------------------------------------------------------ callbacks (write commands only)
+
+    def _on_gizmo(self, event) -> None:
+        phase = getattr(event, "phase", "update")
+        self._dragging = phase != "end"
+        p = clamp_target(self.gizmo.position)
+        if p is None:  # garbage from a client: put the gizmo back where the target is
+            s = self.backend.latest()
+            if s is not None and s.target_m is not None:
+                self.gizmo.position = tuple(s.target_m)
+            return
+        if not np.allclose(p, self.gizmo.position):
+            self.gizmo.position = tuple(p)
+        self.commands.set("target", tuple(p))
+
+    def _on_hand_gizmo(self, event) -> None:
+        self._dragging_hand = getattr(event, "phase", "update") != "end"
+        pose = (*self.hand_gizmo.position, *self.hand_gizmo.wxyz)  # range-checked by the runner
+        self.commands.set("hand_goal", tuple(float(c) for c in pose))
+
+    def _on_toggle(self, name: str, event) -> None:
+        if event.client is None:  # set by the stream from the loop's state, not by a user
+            return
+        self.commands.set(name, bool(self.toggles[name].value))
+
+    def _show_toggles(self, toggles: dict) -> None:
+        """Checkboxes as the loop has them (None: greyed out, the scenario has no such part)."""
+        for name, box in self.toggles.items():
+            state = toggles.get(name)
+            box.disabled = state is None or self._recording
+            if state is not None:
+                box.value = bool(state)
+
+    @staticmethod
+    def _config_toggles(cfg: RunConfig) -> dict:
+        """The toggles as a scenario's config sets them (until the loop reports its own)."""
+        value = {"gaze": cfg.gaze.enabled, "hand": cfg.hand.enabled, "fov": cfg.fov.enabled,
+                 "occlusion": cfg.occlusion.enabled, "self_collision": cfg.controller.self_collision.enabled,
+                 "use_Le_dot": cfg.gaze.use_Le_dot, "model_error": cfg.model_error.enabled}
+        return {name: value[name] if on else None for name, on in available_toggles(cfg).items()}
+
+    def _on_record(self) -> None:
+        s = self.backend.latest()
+        self.commands.event("record", not (s is not None and s.recording))
+
+    def _on_home(self) -> None:
+        s = self.backend.latest()
+        home = s.target_home_m if s is not None else self.cfg.target.start_m
+        self.gizmo.position = tuple(home)
+        self.commands.event("target_home")
+
+    def _on_pause(self, _event) -> None:
+        import viser
+
+        with self._lock:
+            self._paused = not self._paused
+            paused = self._paused
+        self.commands.set("paused", paused)
+        self.pause_button.label = "Resume" if paused else "Pause"
+        self.pause_button.icon = viser.Icon.PLAYER_PLAY if paused else viser.Icon.PLAYER_PAUSE
+
+    def _on_reset(self) -> None:
+        self.commands.event("reset")
+        self.gizmo.position = tuple(self._home())
+
+    def _home(self):
+        s = self.backend.latest()
+        return s.target_home_m if s is not None and s.target_m is not None else self.cfg.target.start_m
+
+    def _on_scenario(self, _event) -> None:
+        name = self.scenario.value
+        if name not in available_scenarios() or name == self._shown_scenario:
+            return
+        try:
+            cfg = self.cfg if name == self.cfg.scenario else load_run_config(name)
+        except ConfigError as exc:
+            self.alert.content = f"**error:** {exc}"
+            return
+        self._shown_scenario = name
+        self.commands.event("scenario", name)
+        self._gains = self._config_gains(cfg)
+        self._show_toggles(self._config_toggles(cfg))
+        self._show_gains()
+        self.gizmo.position = tuple(cfg.target.start_m)
+        self.gizmo.visible = cfg.target.enabled
+        self.target_sphere.radius = cfg.target.radius_m
+
+    @staticmethod
+    def _config_gains(cfg: RunConfig) -> dict:
+        c = cfg.controller
+        src = {"gaze": cfg.gaze, "hand": cfg.hand, "com": c.com, "base_orientation": c.base_orientation,
+               "posture": c.posture}
+        return {k: (float(g.kp), float(g.damping_ratio), float(g.weight)) for k, g in src.items()}
+
+    def _show_gains(self) -> None:
+        task = self.gain_task.value
+        if task not in self._gains:
+            if task not in GAIN_TASKS:
+                self.gain_task.value = "gaze"
+            return
+        k, zeta, w = self._gains[task]
+        self._suppress_gain_events = True
+        try:
+            self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w
+        finally:
+            self._suppress_gain_events = False
+
+    def _on_gain(self, _event) -> None:
+        if self._suppress_gain_events:
+            return
+        task = self.gain_task.value
+        if task not in GAIN_TASKS:  # a bad value from a client
+            self.gain_task.value = "gaze"
+            return
+        raw = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
+        gains = clamp_gains(raw)
+        if gains is None:
+            self._show_gains()  # NaN or garbage from a client: every tab shows the valid values again
+            return
+        self._gains[task] = gains
+        if gains != tuple(raw):
+            self._show_gains()  # clamped into the slider ranges
+        self.commands.set(("gains", task), gains)
+
+    def _on_push(self) -> None:
+        direction = {"left": (0, 1, 0), "right": (0, -1, 0), "forward": (1, 0, 0), "backward": (-1, 0, 0)}
+        d = direction.get(self.push_dir.value)
+        force = float(self.push_force.value)
+        if d is None or not math.isfinite(force):
+            return
+        self.commands.event("push", tuple(min(max(force, 0.0), PUSH_MAX_N) * np.asarray(d, float)))
+
+    # ------------------------------------------------------------------ streaming
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3.0)
+
+    def _stream(self) -> None:
+        period = 1.0 / SCENE_HZ
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            if now < next_t:
+                time.sleep(next_t - now)
+            next_t = max(next_t + period, time.perf_counter())
+            try:
+                if not self.server.get_clients():
+                    continue
+                s = self.backend.latest()
+                if s is None:
+                    continue
+                self._update(s)
+            except Exception:  # never let one bad frame stop the stream
+                traceback.print_exc()
+                time.sleep(0.5)
+
+    def _update(self, s: Snapshot) -> None:
+        now = time.perf_counter()
+        if s.seq != self._last_scene_seq:
+            self._last_scene_seq = s.seq
+            self._sample_plot(s)
+            t0 = time.perf_counter()
+            with self.server.atomic():
+                self._update_scene(s)
+            self.scene_update_s.append(time.perf_counter() - t0)
+            self.updates["scene"] += 1
+        if now - self._last_image_t >= 1.0 / IMAGE_HZ:
+            self._last_image_t = now
+            self._update_image(s)
+        if now - self._last_status >= 1.0 / STATUS_HZ:
+            self._last_status = now
+            with self.server.atomic():
+                self._update_status(s)
+            self.updates["status"] += 1
+
+    def _update_scene_objects(self, s: Snapshot) -> None:
+        for handle in self._object_handles:
+            handle.remove()
+        self._object_handles = []
+        for i, obj in enumerate(s.scene_objects):
+            if obj[0] == "box":
+                _, centre, half, rgb = obj
+                h = self.server.scene.add_box(f"/objects/box{i}", color=rgb, dimensions=tuple(2 * np.asarray(half)),
+                                              position=centre)
+            else:
+                _, centre, radius, rgb = obj
+                h = self.server.scene.add_icosphere(f"/objects/sphere{i}", radius=radius, color=rgb, position=centre)
+            self._object_handles.append(h)
+
+    def _update_scene(self, s: Snapshot) -> None:
+        if s.build != self._shown_build:
+            self._shown_build = s.build
+            self._update_scene_objects(s)
+        if s.q is not None:
+            self.robot_root.position = s.q[:3]
+            self.robot_root.wxyz = _wxyz(s.q[3:7])
+            joints = s.q[7:]
+            m = self._urdf_from_robot
+            self._urdf_cfg[m >= 0] = joints[m[m >= 0]]
+            self.urdf.update_cfg(self._urdf_cfg)
+        has_target = s.target_m is not None
+        self.target_sphere.visible = has_target
+        self.gizmo.visible = has_target
+        if has_target:
+            self.target_sphere.position = s.target_m
+            if s.script_playing and not self._dragging:
+                self.gizmo.position = tuple(s.target_m)
+        show_cam = s.T_world_camera is not None and self.show_frustum.value
+        self.frustum.visible = show_cam
+        if show_cam:
+            T = s.T_world_camera
+            self.frustum.position = T[:3, 3]
+            self.frustum.wxyz = _rot_to_wxyz(T[:3, :3])
+        self.gaze_line.visible = bool(show_cam and has_target and s.gaze_on)
+        if self.gaze_line.visible:
+            self.gaze_line.points = np.array([[s.T_world_camera[:3, 3], s.target_m]], dtype=np.float32)
+            self.gaze_line.colors = np.array([[[230, 20, 20], [230, 20, 20]]], dtype=np.uint8)
+        show_com = self.show_com.value and s.com_m is not None
+        for h in (self.com_sphere, self.com_ground, self.com_line):
+            h.visible = show_com
+        if show_com:
+            com = s.com_m
+            self.com_sphere.position = com
+            self.com_ground.position = (com[0], com[1], 0.003)
+            self.com_line.points = np.array([[com, (com[0], com[1], 0.003)]], dtype=np.float32)
+        hull = s.support_hull_xy
+        self.polygon.visible = bool(show_com and hull is not None)
+        if self.polygon.visible:
+            a = np.c_[hull, np.full(len(hull), 0.003)]
+            segs = np.stack([a, np.roll(a, -1, axis=0)], axis=1).astype(np.float32)
+            color = (20, 160, 60) if s.balance_margin_m > 0 else (220, 40, 40)
+            self.polygon.points = segs
+            self.polygon.colors = np.tile(np.array(color, np.uint8), (len(segs), 2, 1))
+        show_f = self.show_forces.value and s.contact_forces_N is not None
+        self.forces.visible = bool(show_f)
+        if show_f:
+            p = s.contact_points_m
+            f = s.contact_forces_N
+            loaded = np.linalg.norm(f, axis=1) > 1.0
+            if loaded.any():
+                pts = np.stack([p[loaded], p[loaded] + FORCE_ARROW_M_PER_N * f[loaded]], axis=1)
+                self.forces.points = pts.astype(np.float32)
+                self.forces.colors = np.tile(np.array((40, 90, 255), np.uint8), (len(pts), 1))
+            else:
+                self.forces.visible = False
+        self.hand_gizmo.visible = s.hand_goal is not None and bool(s.toggles.get("hand"))
+        if s.hand_goal is not None and not self._dragging_hand:
+            self.hand_gizmo.position = tuple(s.hand_goal[:3, 3])
+            self.hand_gizmo.wxyz = tuple(_rot_to_wxyz(s.hand_goal[:3, :3]))
+
+    def _update_image(self, s: Snapshot) -> None:
+        if not s.has_camera:
+            if self._last_frame != -2:
+                self._last_frame = -2
+                self.image.image = placeholder_image(f"no camera in scenario '{s.scenario}'")
+            return
+        if s.image is None or s.frame == self._last_frame:
+            return
+        self._last_frame = s.frame
+        self.image.image = camera_panel_image(s)
+        self.updates["image"] += 1
+
+    def _sample_plot(self, s: Snapshot) -> None:
+        """One gaze error sample per new snapshot (up to SCENE_HZ); plotted at STATUS_HZ."""
+        hist = self._plot_hist
+        if s.t < self._plot_last_t - 1e-9:  # a reset: start over
+            hist.clear()
+        if s.t != self._plot_last_t:
+            e = s.gaze_error_px if s.gaze_error_px is not None else (math.nan, math.nan)
+            hist.append((s.t, e[0], e[1]))
+            self._plot_last_t = s.t
+        while hist and hist[0][0] < s.t - PLOT_WINDOW_S:
+            hist.popleft()
+
+    def _update_status(self, s: Snapshot) -> None:
+        hist = self._plot_hist
+        # Samples without a measurement (target not seen) are left out: uPlot bridges the gap (a
+        # NaN at the start of the window would break its auto range); the status says "not visible".
+        valid = [h for h in hist if math.isfinite(h[1]) and math.isfinite(h[2])]
+        if len(valid) >= 2:
+            a = np.array(valid, dtype=float)
+            self.plot.data = (a[:, 0], a[:, 1], a[:, 2])
+        tasks = tuple(t for t in GAIN_TASKS if t in s.gains)  # the tasks this scenario has
+        if tasks and tuple(self.gain_task.options) != tasks and s.status != "building":
+            self.gain_task.options = tasks
+            self._show_gains()
+        self._recording = bool(s.recording)
+        if s.toggles and s.status != "building":
+            self._show_toggles(s.toggles)
+        for slider in (self.k_slider, self.zeta_slider, self.w_slider):
+            slider.disabled = self._recording
+        self.record_button.label = "Stop recording" if s.recording else "Record"
+        self.record_button.color = "red" if s.recording else None
+        self.push_button.disabled = bool(s.recording) and s.pushes_left == 0
+        self._update_alert(s)
+        self._sanitize_gui()
+        self.status_md.content = self._status_text(s)
+        if s.scenario and s.status != "building" and self.scenario.value != s.scenario \
+                and self._shown_scenario == s.scenario:
+            self.scenario.value = s.scenario
+
+    def _sanitize_gui(self) -> None:
+        """Put back valid values where a client wrote garbage into a GUI element.
+
+        viser stores (and shows every tab) a value a client sends even when it is not one of a
+        dropdown's options or is NaN, and it runs no callback for a client it has not finished
+        registering; the loop never sees such values (callbacks range-check everything), this
+        only keeps what the tabs show valid."""
+        for dropdown in (self.gain_task, self.push_dir, self.scenario):
+            if dropdown.value not in dropdown.options:
+                dropdown.value = dropdown.options[0] if dropdown is not self.scenario else self._shown_scenario
+        for slider, (lo, hi) in ((self.push_force, (0.0, PUSH_MAX_N)),):
+            v = slider.value
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                slider.value = 60.0
+        task = self.gain_task.value
+        shown = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
+        if task in self._gains and clamp_gains(shown) != tuple(shown):
+            self._show_gains()
+
+    def _update_alert(self, s: Snapshot) -> None:
+        if s.status == "error":
+            fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
+            text = f"⛔ **{fell}{s.error}**"
+        elif s.status == "building":
+            text = "⏳ **Building the scenario...**"
+        elif s.fell:
+            text = f"⛔ **The robot fell** ({s.fall_reason}, t = {s.t:.2f} s). Press **Reset**."
+        elif s.gaze_state == "not converging":
+            text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
+                    "while balance keeps priority (or its gains are too low). Bring the marker back.")
+        elif s.gaze_state == "not visible":
+            text = ("⚠️ **Target not in the camera image**: the gaze task faded out "
+                    "(the robot just stands). Bring the marker back.")
+        elif s.hand_state == "not visible":
+            text = "⚠️ **The hand marker is not in the camera image**: the hand task faded out."
+        elif s.notice:
+            text = f"⚠️ {s.notice}"
+        elif s.status == "paused":
+            text = "⏸ **Paused**"
+        else:
+            text = ""
+        if s.recording:
+            text = f"🔴 **Recording** {s.recording_s:.1f} s into `{s.recording}`\n\n" + text
+        if self.alert.content != text:
+            self.alert.content = text
+
+    @staticmethod
+    def _active_constraints(s: Snapshot) -> str:
+        on = [TOGGLE_LABELS[n].split(" (")[0] for n in ("fov", "occlusion", "self_collision") if s.toggles.get(n)]
+        if s.bounds_px is not None and s.bounds_px.get("active"):
+            on.append("(an image bound is active now)")
+        return ", ".join(on) or "–"
+
+    def _status_text(self, s: Snapshot) -> str:
+        def f(x, fmt):
+            return fmt.format(x) if x is not None and math.isfinite(x) else "–"
+
+        gaze = s.gaze_state
+        if s.gaze_error_px is not None:
+            gaze += f" · {math.hypot(*s.gaze_error_px):.1f} px"
+        target = "–" if s.target_m is None else "({:.2f}, {:.2f}, {:.2f}) m".format(*s.target_m)
+        rows = [
+            ("state", s.status + (" · script playing" if s.script_playing else "")),
+            ("sim time", f"{s.t:.2f} s"),
+            ("real-time factor", f(s.rtf, "{:.2f}")),
+            ("deadline misses", f"{s.deadline_misses} (last 1 s: {s.misses_last_s}, slips: {s.slips})"),
+            ("loop tick median / p99", f"{f(s.tick_ms_median, '{:.2f}')} / {f(s.tick_ms_p99, '{:.1f}')} ms"),
+            ("controller tick (median)", f(s.controller_ms, "{:.2f} ms")),
+            ("QP failures", str(s.qp_failures)),
+            ("balance margin", f(s.balance_margin_m * 1e3 if s.balance_margin_m is not None else None, "{:.0f} mm")),
+            ("gaze", gaze),
+            ("gaze error", "–" if s.gaze_error_px is None else "{:.1f} px".format(math.hypot(*s.gaze_error_px))),
+            ("hand", s.hand_state + ("" if s.hand_error is None else
+                                     " · {:.1f} cm, {:.2f} rad".format(s.hand_error[0] * 100, s.hand_error[1]))),
+            ("active constraints", self._active_constraints(s)),
+            ("target (sim)", target),
+            ("loop runs in", "a child process" if self.backend.name == "process" else "a thread"),
+        ]
+        return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
