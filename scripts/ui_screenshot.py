@@ -5,8 +5,8 @@
 
 Serves the UI (vsdemo.ui.run_ui, its loop in a child process as in ``python app.py``) on a
 free local port, opens it in Debian's headless Chromium (/usr/bin/chromium driven by Python
-Playwright; no browser is downloaded), presses "Play script" so the scenario's scripted target
-moves and the gaze has something to do, and saves the page ``--at`` simulated seconds later.
+Playwright; no browser is downloaded), presses "Play script" (if the scenario has a target) so
+that the gaze has something to do, and saves the page ``--at`` simulated seconds later.
 Needs ``apt-get install chromium`` and ``pip install playwright``.
 """
 
@@ -52,8 +52,9 @@ def main() -> int:
             if close.count():
                 close.first.click()
             time.sleep(3.0)  # the meshes are on screen
-            page.get_by_role("button", name=re.compile(r"^Play script$")).click()
-            wait_for(lambda: snapshot().script_playing, 30, "the script to play")
+            if snapshot().target_m is not None:  # scenarios without a target have no script to play
+                page.get_by_role("button", name=re.compile(r"^Play script$")).click()
+                wait_for(lambda: snapshot().script_playing, 30, "the script to play")
             t0 = snapshot().t
             wait_for(lambda: snapshot().t >= t0 + args.at, 120, f"{args.at} simulated seconds")
             args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -106,6 +106,8 @@ def test_model_error_toggle_rebuilds_the_model(tmp_path):
     r = make_runner("hand_pbvs_model_error", tmp_path)
     try:
         assert r.toggles()["model_error"] is True and r.toggles()["hand"] is True
+        assert r.toggles()["gaze"] is True  # the gaze keeps the hand marker centred
+        assert r.toggles()["occlusion"] is None  # no wall
         assert np.count_nonzero(r.loop.model_offset) == 1
         r.commands.set("model_error", False)
         step(r, 1)

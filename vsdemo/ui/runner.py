@@ -53,7 +53,7 @@ def available_toggles(cfg: RunConfig) -> dict[str, bool]:
     the modelling error the hand task it is about (paper IV-B)."""
     camera = cfg.camera.enabled
     hand = camera and bool(cfg.hand.goals)
-    gaze = camera and cfg.target.enabled
+    gaze = camera and (cfg.target.enabled or (hand and cfg.hand.gaze_on_hand))  # the target, or the hand
     return {"gaze": gaze, "hand": hand, "fov": camera and (cfg.target.enabled or cfg.landmark.enabled),
             "occlusion": camera and cfg.wall.enabled, "self_collision": True,
             "use_Le_dot": gaze or hand, "model_error": hand}
