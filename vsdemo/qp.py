@@ -205,15 +205,17 @@ class DaqpSolver:
         H, g, A, l, u = p.H, p.g, p.A, p.l, p.u
         if k < n:
             x_fixed = p.lb[k:]
-            H, g, A = H[:k, :k].copy(), g[:k] + H[:k, k:] @ x_fixed, A[:, :k]
-            shift = p.A[:, k:] @ x_fixed
-            l, u = l - shift, u - shift
+            H, g, A = H[:k, :k].copy(), g[:k], A[:, :k]
+            if x_fixed.any():  # fixed values enter the cost and the rows (hard slacks are 0)
+                g = g + p.H[:k, k:] @ x_fixed
+                shift = p.A[:, k:] @ x_fixed
+                l, u = l - shift, u - shift
         end = k + len(l)
         bu, bl, sense = self._bu[:end], self._bl[:end], self._sense[:end]
         bu[:k], bu[k:] = p.ub[:k], u
         bl[:k], bl[k:] = p.lb[:k], l
         sense[:k] = 0
-        sense[k:] = np.where(p.is_equality, 5, 0)
+        np.multiply(p.is_equality, 5, out=sense[k:])  # sense 5: equality
         t0 = time.perf_counter()
         x, _, exitflag, info = self._daqp.solve(H, g, A, bu, bl, sense)
         elapsed = time.perf_counter() - t0
