@@ -9,11 +9,14 @@ Sections (all in one process and one run, so ratios compare like with like):
 - balance:  both command interfaces: CoM error and foot slip standing, and the largest push
             (sideways and forward, 0.2 s on the torso) survived;
 - tsid:     our tick and TSID 1.10's on the same states and task set (needs
-            benchmarks/build_tsid.sh; skipped with a one-line reason otherwise).
+            benchmarks/build_tsid.sh; skipped with a one-line reason otherwise);
+- ui:       the interactive app's real-time-paced loop with 0 and with 2 headless Chromium
+            clients, serial and lockstep camera (vsdemo/bench_ui.py; not in the default sections:
+            it needs the test requirements and Debian's chromium).
 
 ``--json FILE`` keys: ``tick`` {``tick_ms``, ``model_ms``, ``assembly_ms``, ``solve_ms`` (each
 {``median``, ``p99``}, ``stand``), ``gaze_occlusion`` {the same four}, ``realtime_factor``};
-``solvers``, ``balance``, ``tsid`` (per section); and at the top level ``tick_ms`` (``stand``),
+``solvers``, ``balance``, ``tsid``, ``ui`` (per section); and at the top level ``tick_ms`` (``stand``),
 ``ratio_vs_tsid`` and ``realtime_factor`` {scenario: value}.
 """
 
@@ -203,6 +206,11 @@ def main(argv=None) -> int:
                     print(f"  {label:<17} median {r[key]['median']:.3f} ms   p99 {r[key]['p99']:.3f} ms")
             if not r.get("tsid_daqp_ms"):
                 print(f"  TSID (DAQP)       {r['tsid_daqp']}")
+    if "ui" in sections:
+        from .bench_ui import bench_ui, print_ui
+
+        report["ui"] = bench_ui(window_s=8.0 if quick else 20.0)
+        print_ui(report["ui"])
     report["ratio_vs_tsid"] = report.get("tsid", {}).get("ratio_vs_tsid")
     report["tick_ms"] = report.get("tick", {}).get("tick_ms")
     report["realtime_factor"] = report.get("tick", {}).get("realtime_factor")
