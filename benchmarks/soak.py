@@ -56,7 +56,7 @@ def main() -> int:
             print(f"FELL at {loop.t:.1f} s: {loop.monitor.fall.reason}")
             break
         if loop.tick % ticks_per_minute == 0:
-            ms = loop.controller.stats.timings.array()[-ticks_per_minute:].sum(axis=1) * 1e3
+            ms = loop.controller.stats.timings.last(ticks_per_minute).sum(axis=1) * 1e3
             row = {"minute": loop.t / 60.0, "tick_median_ms": float(np.median(ms)),
                    "tick_p99_ms": float(np.percentile(ms, 99)), "rss_mb": rss_mb(),
                    "rtf": loop.t / (time.perf_counter() - wall0),

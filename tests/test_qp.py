@@ -210,3 +210,15 @@ def test_timing_history_memory_is_committed_up_front():
     history = TimingHistory(4)
     history.append(TickTiming(1e-4, 2e-4, 3e-4))
     assert len(history) == 1 and history[-1].total_s == pytest.approx(6e-4)
+
+
+def test_timing_history_last_n_in_tick_order_across_the_wrap():
+    history = TimingHistory(5)
+    for k in range(12):  # wraps twice: rows hold ticks 7..11
+        history.append(TickTiming(float(k), 0.0, 0.0))
+    assert history.last(3)[:, 0].tolist() == [9.0, 10.0, 11.0]
+    assert history.last(4)[:, 0].tolist() == [8.0, 9.0, 10.0, 11.0]  # across the ring's end
+    assert history.last(99)[:, 0].tolist() == history.array()[:, 0].tolist() == [7.0, 8.0, 9.0, 10.0, 11.0]
+    history = TimingHistory(5)
+    history.append(TickTiming(1.0, 0.0, 0.0))
+    assert history.last(3)[:, 0].tolist() == [1.0]

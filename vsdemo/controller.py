@@ -88,11 +88,16 @@ class TimingHistory:
 
     def array(self) -> np.ndarray:
         """(n, 3) timings in tick order, oldest first: model, assembly, solve [s]."""
-        n, cap = len(self), len(self._rows)
-        if self._count <= cap:
-            return self._rows[:n]
-        start = self._count % cap
-        return np.concatenate([self._rows[start:], self._rows[:start]])
+        return self.last(len(self))
+
+    def last(self, n: int) -> np.ndarray:
+        """(≤ n, 3) the newest n timings, oldest first, without copying the whole ring (a live
+        display asks for the last few hundred ticks many times a second)."""
+        n, cap = min(n, len(self)), len(self._rows)
+        end = self._count % cap if self._count > cap else self._count
+        if n <= end:
+            return self._rows[end - n:end]
+        return np.concatenate([self._rows[cap - (n - end):], self._rows[:end]])
 
     def __getitem__(self, i: int) -> TickTiming:
         if not -len(self) <= i < len(self):

@@ -226,7 +226,7 @@ def fill_contacts(loop, s: Snapshot) -> None:
 
 def fill_controller(loop, s: Snapshot) -> None:
     stats = loop.controller.stats
-    recent = stats.timings.array()[-200:]  # median of the last 200 ticks: one tick jumps with the load
+    recent = stats.timings.last(200)  # median of the last 200 ticks: one tick jumps with the load
     if len(recent):
         s.controller_ms = float(np.median(recent.sum(axis=1))) * 1e3
     s.qp_failures = stats.qp_failures
