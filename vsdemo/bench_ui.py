@@ -5,8 +5,8 @@ The UI is served as ``python app.py`` serves it (the loop in a child process); t
 pages of Debian's headless Chromium (software WebGL, on the same 2 cores as everything else:
 on a real desk the browser has its own GPU). Per window: the loop's real-time factor, deadline
 misses (ticks that ended after their 5 ms deadline) per simulated second and as a share of the
-ticks, slips (backlogs over 0.2 s dropped), and the tick p99 (loop tick: physics, camera,
-controller). Needs Playwright and /usr/bin/chromium (the test requirements); skipped otherwise.
+ticks, slips (backlogs over 0.2 s dropped), the tick p99 (loop tick: physics, camera,
+controller) and the lag p99 (how late a tick ends). Needs Playwright and /usr/bin/chromium (the test requirements); skipped otherwise.
 """
 
 from __future__ import annotations
@@ -21,10 +21,11 @@ def _window(app, seconds: float) -> dict:
     """The loop's figures over ``seconds`` of wall time (from its snapshots)."""
     first = app.backend.latest()
     w0 = time.perf_counter()
-    p99 = []
+    p99, lag = [], []
     while time.perf_counter() - w0 < seconds:
         time.sleep(1.0)
         p99.append(app.backend.latest().tick_ms_p99)
+        lag.append(app.backend.latest().lag_ms_p99)
     last = app.backend.latest()
     wall = time.perf_counter() - w0
     sim = last.t - first.t
@@ -32,7 +33,8 @@ def _window(app, seconds: float) -> dict:
     misses = last.deadline_misses - first.deadline_misses
     return {"realtime_factor": sim / wall, "deadline_misses_per_s": misses / max(sim, 1e-9),
             "deadline_miss_percent": 100.0 * misses / ticks, "slips": last.slips - first.slips,
-            "tick_ms_p99": float(np.nanmedian(p99)), "clients": len(app.server.get_clients())}
+            "tick_ms_p99": float(np.nanmedian(p99)), "lag_ms_p99": float(np.nanmedian(lag)),
+            "clients": len(app.server.get_clients())}
 
 
 def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
@@ -75,7 +77,7 @@ def print_ui(r: dict) -> None:
         for clients, w in r.get(pipeline, {}).items():
             print(f"  {pipeline:8s} {clients:9s}: RTF {w['realtime_factor']:.2f}  misses "
                   f"{w['deadline_misses_per_s']:5.1f}/s ({w['deadline_miss_percent']:4.1f} % of ticks)  "
-                  f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms")
+                  f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms  lag p99 {w['lag_ms_p99']:.1f} ms")
 
 
 if __name__ == "__main__":

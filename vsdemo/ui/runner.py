@@ -2,7 +2,9 @@
 
 :class:`RealTimeRunner` sleeps to each 5 ms deadline, counts the ticks that end after theirs
 ("deadline misses"; while the loop catches up after a long tick, e.g. a camera frame, the
-following ticks count too) and drops a backlog over MAX_LAG_S ("slips"). At the start of a
+following ticks count too), how late each tick ends ("lag": with a camera frame rendered in
+the loop, ~1 period behind for a tick or two, 30 times a second) and drops a backlog over
+MAX_LAG_S ("slips"). At the start of a
 tick it takes the UI's :class:`~vsdemo.ui.commands.Commands` (nothing else touches the loop);
 about SNAPSHOT_HZ times a second it publishes a :class:`~vsdemo.ui.snapshot.Snapshot`.
 
@@ -111,6 +113,7 @@ class RealTimeRunner:
         self.deadline_misses = 0
         self.slips = 0
         self.tick_s: deque[float] = deque(maxlen=STATS_WINDOW_TICKS)
+        self.lag_s: deque[float] = deque(maxlen=STATS_WINDOW_TICKS)  # how late each tick ended
         self.miss_times: deque[float] = deque()
         self.rtf_samples: deque[tuple[float, float]] = deque()
         self.watch = ConvergenceWatch()
@@ -127,6 +130,7 @@ class RealTimeRunner:
                 rtf = (s1 - s0) / (w1 - w0)
         return dict(
             rtf=rtf, deadline_misses=self.deadline_misses, misses_last_s=len(self.miss_times),
+            lag_ms_p99=float(np.percentile(self.lag_s, 99)) * 1e3 if self.lag_s else float("nan"),
             slips=self.slips,
             tick_ms_median=float(np.median(ticks)) if len(ticks) else float("nan"),
             tick_ms_p99=float(np.percentile(ticks, 99)) if len(ticks) else float("nan"),
@@ -416,6 +420,7 @@ class RealTimeRunner:
                 continue
             t1 = time.perf_counter()
             self.tick_s.append(t1 - t0)
+            self.lag_s.append(max(t1 - deadline, 0.0))
             if t1 > deadline:
                 self.deadline_misses += 1
                 self.miss_times.append(t1)

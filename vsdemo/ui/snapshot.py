@@ -54,6 +54,7 @@ class Snapshot:
     rtf: float = float("nan")
     deadline_misses: int = 0
     misses_last_s: int = 0
+    lag_ms_p99: float = float("nan")            # p99 of how late ticks ended (last 1000 ticks)
     slips: int = 0
     tick_ms_median: float = float("nan")
     tick_ms_p99: float = float("nan")

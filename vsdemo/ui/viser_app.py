@@ -21,11 +21,12 @@ from .panel import camera_panel_image, placeholder_image
 from .runner import available_toggles
 from .snapshot import Snapshot
 
-SCENE_HZ = 30.0           # robot, target, CoM, forces in the 3D view
+SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view (each update: a render in every browser)
 IMAGE_HZ = 12.0           # camera panel
 STATUS_HZ = 5.0           # status text and the gaze error plot
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
+CAST_SHADOWS = True       # the browser's shadow maps (extra render passes per frame)
 INITIAL_CAMERA_POSITION = (3.7, -0.25, 1.6)  # the browser's initial view (tests project with it)
 INITIAL_CAMERA_LOOK_AT = (0.7, 0.5, 0.8)
 INITIAL_CAMERA_FOV_RAD = math.radians(50.0)
@@ -108,6 +109,41 @@ class _FastViserUrdf:
         return int(changed.sum())
 
 
+class ErrorPlot:
+    """A live uPlot of one task's error (two components) over the last PLOT_WINDOW_S sim seconds:
+    one sample per new snapshot (up to SCENE_HZ), drawn at STATUS_HZ. Samples without a
+    measurement (the feature not seen) are left out: uPlot bridges the gap (a NaN at the start of
+    the window would break its auto range); the status says "not visible"."""
+
+    def __init__(self, gui, title: str, labels: tuple[str, str], sample, visible: bool = True):
+        self.sample = sample  # Snapshot -> (a, b) or None
+        self.hist: deque = deque()
+        self.last_t = -1.0
+        self.handle = gui.add_uplot(
+            data=(np.zeros(2), np.full(2, np.nan), np.full(2, np.nan)),
+            series=({"label": "t [s]"}, {"label": labels[0], "stroke": "#d62728", "width": 2},
+                    {"label": labels[1], "stroke": "#1f77b4", "width": 2}),
+            title=title, scales={"x": {"time": False}}, aspect=2.2, visible=visible,
+        )
+
+    def add(self, s: Snapshot) -> None:
+        hist = self.hist
+        if s.t < self.last_t - 1e-9:  # a reset: start over
+            hist.clear()
+        if s.t != self.last_t:
+            e = self.sample(s)
+            if e is not None and all(math.isfinite(c) for c in e):
+                hist.append((s.t, *e))
+            self.last_t = s.t
+        while hist and hist[0][0] < s.t - PLOT_WINDOW_S:
+            hist.popleft()
+
+    def draw(self) -> None:
+        if len(self.hist) >= 2:
+            a = np.array(self.hist, dtype=float)
+            self.handle.data = (a[:, 0], a[:, 1], a[:, 2])
+
+
 class App:
     """The scene, the GUI and the streaming thread of one viser server."""
 
@@ -132,6 +168,7 @@ class App:
         # them (the wall) render black. A hemisphere light gives every face some light.
         scene.add_light_hemisphere("/hemisphere_light", sky_color=(255, 255, 255), ground_color=(150, 150, 150),
                                    intensity=1.2)
+        scene.configure_default_lights(cast_shadow=CAST_SHADOWS)
         scene.set_up_direction("+z")
         server.initial_camera.position = INITIAL_CAMERA_POSITION
         server.initial_camera.look_at = INITIAL_CAMERA_LOOK_AT
@@ -198,14 +235,14 @@ class App:
                 f"<sub>The robot's head camera as the controller sees it (PyBullet CPU renderer, "
                 f"shown x2); {legend}.</sub>")
             self.status_md = gui.add_markdown("")
-            self.plot = gui.add_uplot(
-                data=(np.zeros(2), np.full(2, np.nan), np.full(2, np.nan)),
-                series=({"label": "t [s]"}, {"label": "e_u [px]", "stroke": "#d62728", "width": 2},
-                        {"label": "e_v [px]", "stroke": "#1f77b4", "width": 2}),
-                title="Gaze error (image point − desired)",
-                scales={"x": {"time": False}},
-                aspect=2.2,
-            )
+            # The task errors as in the paper's Fig. 2 (image point) and Fig. 4 (hand pose).
+            self.plots = [
+                ErrorPlot(gui, "Gaze error (image point − desired)", ("e_u [px]", "e_v [px]"),
+                          lambda s: s.gaze_error_px),
+                ErrorPlot(gui, "Hand error (PBVS, hand − goal)", ("position [cm]", "rotation [deg]"),
+                          lambda s: None if s.hand_error is None else
+                          (100.0 * s.hand_error[0], math.degrees(s.hand_error[1])), visible=False),
+            ]
         panel.dock_left()
         panel.set_width(400)
         gui.main_panel.dock_right()  # the 3D view gets the space between the two panels
@@ -266,8 +303,6 @@ class App:
         self._last_frame = -1
         self._last_status = 0.0
         self._last_image_t = 0.0
-        self._plot_hist: deque = deque()
-        self._plot_last_t = -1.0
         self._shown_scenario = cfg.scenario
         self._shown_build = -1
         self._object_handles: list = []
@@ -440,7 +475,8 @@ class App:
         now = time.perf_counter()
         if s.seq != self._last_scene_seq:
             self._last_scene_seq = s.seq
-            self._sample_plot(s)
+            for plot in self.plots:
+                plot.add(s)
             t0 = time.perf_counter()
             with self.server.atomic():
                 self._update_scene(s)
@@ -542,26 +578,10 @@ class App:
         self.image.image = camera_panel_image(s)
         self.updates["image"] += 1
 
-    def _sample_plot(self, s: Snapshot) -> None:
-        """One gaze error sample per new snapshot (up to SCENE_HZ); plotted at STATUS_HZ."""
-        hist = self._plot_hist
-        if s.t < self._plot_last_t - 1e-9:  # a reset: start over
-            hist.clear()
-        if s.t != self._plot_last_t:
-            e = s.gaze_error_px if s.gaze_error_px is not None else (math.nan, math.nan)
-            hist.append((s.t, e[0], e[1]))
-            self._plot_last_t = s.t
-        while hist and hist[0][0] < s.t - PLOT_WINDOW_S:
-            hist.popleft()
-
     def _update_status(self, s: Snapshot) -> None:
-        hist = self._plot_hist
-        # Samples without a measurement (target not seen) are left out: uPlot bridges the gap (a
-        # NaN at the start of the window would break its auto range); the status says "not visible".
-        valid = [h for h in hist if math.isfinite(h[1]) and math.isfinite(h[2])]
-        if len(valid) >= 2:
-            a = np.array(valid, dtype=float)
-            self.plot.data = (a[:, 0], a[:, 1], a[:, 2])
+        self.plots[1].handle.visible = s.toggles.get("hand") is not None
+        for plot in self.plots:
+            plot.draw()
         tasks = tuple(t for t in GAIN_TASKS if t in s.gains)  # the tasks this scenario has
         if tasks and tuple(self.gain_task.options) != tasks and s.status != "building":
             self.gain_task.options = tasks
@@ -647,6 +667,7 @@ class App:
             ("sim time", f"{s.t:.2f} s"),
             ("real-time factor", f(s.rtf, "{:.2f}")),
             ("deadline misses", f"{s.deadline_misses} (last 1 s: {s.misses_last_s}, slips: {s.slips})"),
+            ("lag behind real time, p99", f(s.lag_ms_p99, "{:.1f} ms")),
             ("loop tick median / p99", f"{f(s.tick_ms_median, '{:.2f}')} / {f(s.tick_ms_p99, '{:.1f}')} ms"),
             ("controller tick (median)", f(s.controller_ms, "{:.2f} ms")),
             ("QP failures", str(s.qp_failures)),
