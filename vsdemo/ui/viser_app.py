@@ -328,8 +328,8 @@ class App:
 
     def _on_hand_gizmo(self, event) -> None:
         self._dragging_hand = getattr(event, "phase", "update") != "end"
-        pose = (*self.hand_gizmo.position, *self.hand_gizmo.wxyz)  # range-checked by the runner
-        self.commands.set("hand_goal", tuple(float(c) for c in pose))
+        # as the client sent it: the runner range-checks it (hand_goal_from_client)
+        self.commands.set("hand_goal", (*self.hand_gizmo.position, *self.hand_gizmo.wxyz))
 
     def _on_toggle(self, name: str, event) -> None:
         if event.client is None:  # set by the stream from the loop's state, not by a user
