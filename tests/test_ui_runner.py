@@ -203,3 +203,21 @@ def test_recorded_session_replays_headless_tick_for_tick(recorded_session):
     for key in ("q", "v", "forces_N", "com_true_m"):
         np.testing.assert_array_equal(ui[key], replay[key], err_msg=key)
     assert recorded_session["replay"]["complete"] and not recorded_session["replay"]["fell"]
+
+
+def test_convergence_watch_says_not_converging_after_an_unreachable_move():
+    from vsdemo.ui.snapshot import NOT_CONVERGING_AFTER_S, ConvergenceWatch
+
+    watch = ConvergenceWatch()
+    watch.target_at(0.0, np.zeros(3))
+    watch.target_at(1.0, np.ones(3))  # the goal moves at t = 1 s
+    dt = 0.025
+    times = 1.0 + dt * np.arange(round(3 * NOT_CONVERGING_AFTER_S / dt))
+    # an error that shrinks: converging, then converged
+    states = [watch.state(t, 5.0 * math.exp(-(t - 1.0)), 1.0) for t in times]
+    assert states[0] == "converging" and states[-1] == "converged" and "not converging" not in states
+    # an error stuck above the threshold (out of reach): not converging once the delay has passed
+    watch.target_at(10.0, np.zeros(3))
+    stuck = [(t, watch.state(t, 3.0, 1.0)) for t in 10.0 + dt * np.arange(200)]
+    assert all(s == "converging" for t, s in stuck if t < 10.0 + NOT_CONVERGING_AFTER_S)
+    assert stuck[-1][1] == "not converging"

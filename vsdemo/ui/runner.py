@@ -116,7 +116,8 @@ class RealTimeRunner:
         self.lag_s: deque[float] = deque(maxlen=STATS_WINDOW_TICKS)  # how late each tick ended
         self.miss_times: deque[float] = deque()
         self.rtf_samples: deque[tuple[float, float]] = deque()
-        self.watch = ConvergenceWatch()
+        self.watch = ConvergenceWatch()       # the gaze, against target moves
+        self.hand_watch = ConvergenceWatch()  # the hand, against goal moves
 
     def stats(self) -> dict:
         ticks = np.asarray(self.tick_s) * 1e3
@@ -354,7 +355,7 @@ class RealTimeRunner:
             s.pushes_left = int(self.recording.can_push)
         # The rest is for display only: a part that fails must not stop the snapshots, so each
         # part is guarded and the first failure is printed once.
-        parts = (self._fill_controls, fill_target, fill_camera, self._fill_gaze, fill_hand, fill_balance,
+        parts = (self._fill_controls, fill_target, fill_camera, self._fill_gaze, self._fill_hand, fill_balance,
                  fill_contacts, fill_controller)
         for part in parts:
             try:
@@ -373,6 +374,9 @@ class RealTimeRunner:
     def _fill_gaze(self, loop, s: Snapshot) -> None:
         fill_gaze(loop, s, self.watch)
 
+    def _fill_hand(self, loop, s: Snapshot) -> None:
+        fill_hand(loop, s, self.hand_watch)
+
     def _publish_now(self, status: str | None = None) -> None:
         try:
             self.publish(self.snapshot(status))
@@ -387,6 +391,8 @@ class RealTimeRunner:
         loop.step()
         if loop.cfg.target.enabled:
             self.watch.target_at(loop.t, loop.sim.target_position())
+        if loop.hand is not None:
+            self.hand_watch.target_at(loop.t, loop.hand_goal(loop.t).homogeneous.ravel())
         if self.recording is not None:
             self.recording.after_tick()
             if loop.monitor.fall.fell:

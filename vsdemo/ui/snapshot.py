@@ -76,8 +76,9 @@ NOT_CONVERGING_AFTER_S = 1.5  # after a target move, an error that stopped shrin
 
 
 class ConvergenceWatch:
-    """Says whether the gaze is converging: after a target move, an error that has not shrunk
-    by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance wins)."""
+    """Says whether a task is converging: after its target (or goal) moved, an error that has not
+    shrunk by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance
+    wins)."""
 
     def __init__(self):
         self.history: deque[tuple[float, float]] = deque()
@@ -182,7 +183,7 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
         s.gaze_state = watch.state(loop.t, norm, below)
 
 
-def fill_hand(loop, s: Snapshot) -> None:
+def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     h = loop.hand
     if h is None:
         return
@@ -195,8 +196,9 @@ def fill_hand(loop, s: Snapshot) -> None:
     e = h.error()
     s.hand_error = (float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])))
     c = loop.cfg.hand
-    done = s.hand_error[0] < c.converged_below_m and s.hand_error[1] < c.converged_below_rad
-    s.hand_state = "converged" if done else "converging"
+    # in units of the convergence thresholds: converged below 1 (position and rotation)
+    s.hand_state = watch.state(loop.t, max(s.hand_error[0] / c.converged_below_m,
+                                           s.hand_error[1] / c.converged_below_rad), 1.0)
 
 
 def fill_balance(loop, s: Snapshot) -> None:

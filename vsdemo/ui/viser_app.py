@@ -634,6 +634,9 @@ class App:
         elif s.gaze_state == "not visible":
             text = ("⚠️ **Target not in the camera image**: the gaze task faded out "
                     "(the robot just stands). Bring the marker back.")
+        elif s.hand_state == "not converging":
+            text = ("⚠️ **The hand task is not converging**: its goal is out of the arm's reach (or "
+                    "behind a constraint: balance, limits, self-collision keep priority). Move the goal back.")
         elif s.hand_state == "not visible":
             text = "⚠️ **The hand marker is not in the camera image**: the hand task faded out."
         elif s.notice:
