@@ -45,7 +45,6 @@ class SessionRecording:
         self.moves: list[dict] = []   # target.moves of the saved config
         self.goals: list[dict] = [to_plain(g) for g in loop.cfg.hand.goals]
         self.push: dict | None = None
-        self.events = 0               # what the user did (for the summary)
 
     @property
     def can_push(self) -> bool:
@@ -59,7 +58,6 @@ class SessionRecording:
     def target_moved(self, t: float, position_m) -> None:
         self._cut(t)
         self.moves.append({"t_s": t, "position_m": [float(c) for c in position_m], "duration_s": 0.0})
-        self.events += 1
 
     def script_played(self, t: float, start_m, moves) -> None:
         """"Play script" at t: a step to the script's start, then its moves shifted by t."""
@@ -70,14 +68,12 @@ class SessionRecording:
     def hand_goal_moved(self, t: float, position_m, rpy_rad) -> None:
         self.goals = [g for g in self.goals if g["t_s"] <= t]
         self.goals.append({"t_s": t, "position_m": list(position_m), "rpy_rad": list(rpy_rad)})
-        self.events += 1
 
     def pushed(self, t: float, force_N, duration_s: float) -> None:
         if not self.can_push:
             raise ValueError("a recording holds one push (the config's push section)")
         self.push = {"enabled": True, "time_s": t, "duration_s": duration_s,
                      "force_N": [float(f) for f in force_N]}
-        self.events += 1
 
     def after_tick(self) -> None:
         self.run.after_tick()
