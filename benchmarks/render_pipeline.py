@@ -24,9 +24,8 @@ All in one run, on the ``gaze_occlusion`` scene seen from the robot's head camer
               not rendered yet at the tick that needs them, the real-time factor; and
               real-time-paced runs counting ticks that end after their 5 ms deadline. Each run is
               repeated (--repeat, interleaved) and the median-RTF run is shown;
-4. closed loop: the real gaze_occlusion loop, today's serial camera vs a sketch of the lock-step
-              integration (benchmarks-only subclass of ClosedLoop), checking that every lock-step
-              run, in the child or rendered in process on the same schedule, ends bitwise equal.
+4. closed loop: the real gaze_occlusion loop, camera.pipeline serial vs lockstep (ClosedLoop's
+              own pipeline), checking that repeated runs of each end bitwise equal.
 
 In 3. the robot stands still (no physics: the parent's work is the synthetic 1.5 ms); the target
 follows its script, so the images change as in the run. The machine's load is printed: other
@@ -298,120 +297,19 @@ def run_pipeline(scene: Scene, work: Work, res: str, mode: str, detect_in: str, 
     return out
 
 
-class _NoNewFrames:
-    """Perception as ClosedLoop._see sees it once the lock-step frame work is done this tick."""
-
-    def __init__(self, perception):
-        self._perception = perception
-
-    def frame_due(self, tick: int) -> bool:
-        return False
-
-    def between_frames(self, v_camera) -> None:
-        pass
-
-    def __getattr__(self, name):
-        return getattr(self._perception, name)
-
-
-class _InProcessRenderer:
-    """RenderProcess's submit/result, rendering in the parent at submit time (same schedule)."""
-
-    def __init__(self, loop):
-        self.loop = loop
-        self.frames = {}
-
-    def submit(self, k, q, base, moving, T):
-        import pinocchio as pin
-
-        self.frames[k] = self.loop.sim.render(self.loop.camera, pin.SE3(T), self.loop.cfg.camera.shadows)
-
-    def result(self, k):
-        return self.frames.pop(k)
-
-    def close(self):
-        pass
-
-
-def lockstep_loop(cfg, in_process: bool = False):
-    """A ClosedLoop whose camera is pipelined in lock-step (a sketch of the integration):
-    frame k is submitted at its tick n_k (state at the start of the tick, as today) and used at
-    tick n_{k+1}: processed with the model's camera/hand poses AT CAPTURE, then brought to the
-    present by replaying the camera twists of ticks n_k+1..n_{k+1} (hold "predict")."""
-    import pinocchio as pin
-
-    from vsdemo.loop import ClosedLoop
-    from vsdemo.render_process import (RenderProcess, joint_ids_by_name, read_render_state, render_joint_names,
-                                       scene_from_closed_loop)
-
-    class LockstepLoop(ClosedLoop):
-        def __init__(self, cfg):
-            super().__init__(cfg)
-            sim = self.sim
-            names = render_joint_names(sim.client, sim.body)
-            self._render_joint_ids = joint_ids_by_name(sim.client, sim.body, names)
-            self.renderer = (_InProcessRenderer(self) if in_process
-                             else RenderProcess(scene_from_closed_loop(self), names, max_in_flight=2))
-            self._submitted = 0
-            self._pending = None    # (k, t_capture, T_world_camera_model, T_world_hand_model): copies
-            self._twists = []       # model camera twists of the ticks since that capture
-
-        def _see(self):
-            per = self.perception
-            s = self.controller.state
-            cam = self.robot.camera_frame_id
-            v_cam = s.jacobian(cam) @ s.v
-            used_frame = False
-            if per is not None:
-                if self.tick * self.dt >= self._submitted / per.rate_hz - 1e-9:   # frame k's tick n_k
-                    sim = self.sim
-                    q, base = read_render_state(sim.client, sim.body, self._render_joint_ids)
-                    moving = {"target": sim.target_position()} if self.target_script is not None else {}
-                    self.renderer.submit(self._submitted, q, base, moving, self.true_camera_placement().homogeneous)
-                    T_cam = pin.SE3(s.placement(cam))   # copies: placement() is a live view of the data
-                    T_hand = pin.SE3(s.placement(self.hand_frame_id)) if self.hand is not None else None
-                    previous, self._pending = self._pending, (self._submitted, self.t, T_cam, T_hand)
-                    twists, self._twists = self._twists, []
-                    self._submitted += 1
-                    if previous is not None:
-                        k, t_capture, T_cam_k, T_hand_k = previous
-                        per.process(self.renderer.result(k), t_capture, T_cam_k, T_hand_k)
-                        for v in [*twists, v_cam]:
-                            per.between_frames(v)
-                        used_frame = True
-                    else:
-                        per.between_frames(v_cam)
-                else:
-                    per.between_frames(v_cam)
-                    self._twists.append(v_cam)
-                self.perception = _NoNewFrames(per)
-            try:
-                super()._see()
-            finally:
-                self.perception = per
-            self.camera_frame_this_tick = used_frame
-
-        def close(self):
-            self.renderer.close()
-            super().close()
-
-    return LockstepLoop(cfg)
-
-
 def bench_closed_loop(duration_s: float, repeat: int) -> dict:
-    """gaze_occlusion with the real controller: today's serial camera vs lock-step pipelined
-    (``repeat`` interleaved runs of each), and lock-step rendering in process on the same
-    schedule: every lock-step run must end in the bitwise same state."""
+    """gaze_occlusion with the real controller: camera.pipeline serial vs lockstep (``repeat``
+    interleaved runs of each); every lockstep run must end in the bitwise same state."""
     from vsdemo.config import load_run_config
     from vsdemo.loop import ClosedLoop
 
-    cfg = load_run_config("gaze_occlusion", assignments=[f"duration_s={duration_s}"])
-    n = round(duration_s / cfg.sim.dt_control_s)
-    variants = {"serial (today)": lambda: ClosedLoop(cfg), "lockstep, child": lambda: lockstep_loop(cfg)}
-    runs = {name: [] for name in (*variants, "lockstep, in-process render")}
-    order = [name for _ in range(repeat) for name in variants] + ["lockstep, in-process render"]
-    for name in order:
-        loop = variants[name]() if name in variants else lockstep_loop(cfg, in_process=True)
+    cfgs = {name: load_run_config("gaze_occlusion", assignments=[f"duration_s={duration_s}",
+                                                                 f"camera.pipeline={pipeline}"])
+            for name, pipeline in (("serial", "serial"), ("lockstep", "lockstep"))}
+    n = round(duration_s / cfgs["serial"].sim.dt_control_s)
+    runs = {name: [] for name in cfgs}
+    for name in [name for _ in range(repeat) for name in cfgs]:
+        loop = ClosedLoop(cfgs[name])
         tick_s, tick_cpu_s, frame_tick_s = [], [], []
         t_start = time.perf_counter()
         for _ in range(n):
@@ -438,18 +336,28 @@ def bench_closed_loop(duration_s: float, repeat: int) -> dict:
         return (np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[3] == b[3]
                 and (a[2] == b[2] or (np.isnan(a[2]) and np.isnan(b[2]))))
 
-    ref = runs["lockstep, child"][0]["final"]
+    ref = runs["lockstep"][0]["final"]
     out = {}
     for name, rs in runs.items():
         rs = sorted(rs, key=lambda r: r["realtime_factor"])
         row = {k: v for k, v in rs[len(rs) // 2].items() if k != "final"}
         row["rtf_of_each_run"] = "/".join(f"{r['realtime_factor']:.2f}" for r in rs)
-        if name != "serial (today)":
-            row["all_runs_bitwise_same_final_state"] = all(same(r["final"], ref) for r in rs)
+        row["all_runs_bitwise_same_final_state"] = all(same(r["final"], rs[0]["final"]) for r in rs)
         out[name] = row
-    q_serial = runs["serial (today)"][0]["final"][0]
-    out["lockstep, child"]["max_joint_diff_vs_serial_rad"] = float(np.max(np.abs(ref[0][7:] - q_serial[7:])))
+    q_serial = runs["serial"][0]["final"][0]
+    out["lockstep"]["max_joint_diff_vs_serial_rad"] = float(np.max(np.abs(ref[0][7:] - q_serial[7:])))
     return out
+
+
+def _projection(period_ms, work_ms, parent, child, render, detect) -> dict:
+    """Real-time factors per pipeline from the per-frame work [ms] of each side."""
+    return {
+        "serial": period_ms / (work_ms + render + detect),
+        "lockstep_detect_parent": period_ms / max(parent + detect, child),
+        "lockstep_detect_child": period_ms / max(parent, child + detect),
+        "parent_ms_per_frame": parent,
+        "child_ms_per_frame": child,
+    }
 
 
 def project(results: dict) -> dict:
@@ -465,23 +373,11 @@ def project(results: dict) -> dict:
         o = results["overhead"][f"{res} shm"]
         parent = work_ms + o["parent_total_ms"]["median"]
         child = o["child_mirror_ms"]["median"] + o["child_render_ms"]["median"] + o["child_copy_ms"]["median"]
-        out[f"{res} wall"] = {
-            "serial": period_ms / (work_ms + render + detect),
-            "lockstep_detect_parent": period_ms / max(parent + detect, child),
-            "lockstep_detect_child": period_ms / max(parent, child + detect),
-            "parent_ms_per_frame": parent,
-            "child_ms_per_frame": child,
-        }
+        out[f"{res} wall"] = _projection(period_ms, work_ms, parent, child, render, detect)
         # CPU times: what an otherwise idle 2-core machine would give (contention removed).
         render_c, detect_c = r["render_cpu_ms"]["median"], r["detect_cpu_ms"]["median"]
         child_c = o["child_mirror_ms"]["median"] + o["child_render_cpu_ms"]["median"] + o["child_copy_ms"]["median"]
-        out[f"{res} cpu"] = {
-            "serial": period_ms / (work_ms + render_c + detect_c),
-            "lockstep_detect_parent": period_ms / max(parent + detect_c, child_c),
-            "lockstep_detect_child": period_ms / max(parent, child_c + detect_c),
-            "parent_ms_per_frame": parent,
-            "child_ms_per_frame": child_c,
-        }
+        out[f"{res} cpu"] = _projection(period_ms, work_ms, parent, child_c, render_c, detect_c)
     return out
 
 

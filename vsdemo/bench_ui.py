@@ -29,7 +29,7 @@ def _window(app, seconds: float) -> dict:
     last = app.backend.latest()
     wall = time.perf_counter() - w0
     sim = last.t - first.t
-    ticks = max(round(sim / 0.005), 1)
+    ticks = max(round(sim / app.cfg.sim.dt_control_s), 1)
     misses = last.deadline_misses - first.deadline_misses
     return {"realtime_factor": sim / wall, "deadline_misses_per_s": misses / max(sim, 1e-9),
             "deadline_miss_percent": 100.0 * misses / ticks, "slips": last.slips - first.slips,

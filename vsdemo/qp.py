@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 
 INF = 1e20  # "no bound": finite so that both solvers accept it
+_INACTIVE = ("inactive",)  # QPLayout._written marker of a disabled constraint's rows
 
 
 class NoSolution(RuntimeError):
@@ -158,13 +159,15 @@ class QPLayout:
 
     def write_inactive(self, c) -> None:
         """A disabled constraint's rows: zero on its columns, infinite bounds, so they never act
-        (the layout and the slack columns stay as they are)."""
+        (the layout and the slack columns stay as they are). Written once while it stays disabled."""
+        if self._written.get(c.name) == _INACTIVE:
+            return
         p, rows = self.problem, self.slices[c.name]
         p.A[rows, c.cols] = 0.0
         p.l[rows] = -INF
         p.u[rows] = INF
         p.is_equality[rows] = False
-        self._written.pop(c.name, None)  # rewrite the whole rows when it is enabled again
+        self._written[c.name] = _INACTIVE  # no key of _write: the whole rows are rewritten when enabled
 
 
 @dataclass

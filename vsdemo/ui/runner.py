@@ -61,6 +61,19 @@ def available_toggles(cfg: RunConfig) -> dict[str, bool]:
             "use_Le_dot": gaze or hand, "model_error": hand}
 
 
+def config_toggles(cfg: RunConfig) -> dict[str, bool | None]:
+    """The toggles as a config sets them (None: not available in that scenario)."""
+    def value(name):
+        if name == "use_Le_dot":
+            return cfg.gaze.use_Le_dot
+        node = cfg
+        for key in CONFIG_SECTION[name]:
+            node = getattr(node, key)
+        return node.enabled
+
+    return {name: value(name) if on else None for name, on in available_toggles(cfg).items()}
+
+
 def fold_settings(cfg: RunConfig, settings: dict) -> RunConfig:
     """``cfg`` with the UI's toggles and gains written into its fields (raises ConfigError)."""
     override: dict = {}
@@ -389,10 +402,6 @@ class RealTimeRunner:
         """One control period of the loop (and of the recording)."""
         loop = self.loop
         loop.step()
-        if loop.cfg.target.enabled:
-            self.watch.target_at(loop.t, loop.sim.target_position())
-        if loop.hand is not None:
-            self.hand_watch.target_at(loop.t, loop.hand_goal(loop.t).homogeneous.ravel())
         if self.recording is not None:
             self.recording.after_tick()
             if loop.monitor.fall.fell:

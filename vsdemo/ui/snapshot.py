@@ -78,7 +78,7 @@ NOT_CONVERGING_AFTER_S = 1.5  # after a target move, an error that stopped shrin
 class ConvergenceWatch:
     """Says whether a task is converging: after its target (or goal) moved, an error that has not
     shrunk by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance
-    wins)."""
+    wins). Fed at snapshot time (a move is noticed within a snapshot period, ~25 ms)."""
 
     def __init__(self):
         self.history: deque[tuple[float, float]] = deque()
@@ -167,6 +167,8 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     g = loop.gaze
     if g is None:
         return
+    if loop.cfg.target.enabled:
+        watch.target_at(loop.t, loop.sim.target_position())
     s.gaze_on, s.gaze_use_Le_dot = g.enabled, g.use_Le_dot
     s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
     if not g.enabled:
@@ -188,6 +190,7 @@ def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     if h is None:
         return
     s.hand_goal = loop.hand_goal(loop.t).homogeneous
+    watch.target_at(loop.t, s.hand_goal.ravel())
     if not h.enabled:
         return
     if not h.visible:

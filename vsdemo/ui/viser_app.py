@@ -18,7 +18,7 @@ import numpy as np
 from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
 from .commands import GAIN_RANGES, GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target
 from .panel import camera_panel_image, placeholder_image
-from .runner import available_toggles
+from .runner import config_toggles
 from .snapshot import Snapshot
 
 SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view (each update: a render in every browser)
@@ -275,7 +275,7 @@ class App:
                 box = gui.add_checkbox(TOGGLE_LABELS[name], initial_value=False, disabled=True)
                 box.on_update(lambda event, name=name: self._on_toggle(name, event))
                 self.toggles[name] = box
-            self._show_toggles(self._config_toggles(cfg))
+            self._show_toggles(config_toggles(cfg))
             self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
             self.gain_task.on_update(lambda _: self._show_gains())
             (klo, khi), (zlo, zhi), (wlo, whi) = GAIN_RANGES.values()
@@ -344,14 +344,6 @@ class App:
             if state is not None:
                 box.value = bool(state)
 
-    @staticmethod
-    def _config_toggles(cfg: RunConfig) -> dict:
-        """The toggles as a scenario's config sets them (until the loop reports its own)."""
-        value = {"gaze": cfg.gaze.enabled, "hand": cfg.hand.enabled, "fov": cfg.fov.enabled,
-                 "occlusion": cfg.occlusion.enabled, "self_collision": cfg.controller.self_collision.enabled,
-                 "use_Le_dot": cfg.gaze.use_Le_dot, "model_error": cfg.model_error.enabled}
-        return {name: value[name] if on else None for name, on in available_toggles(cfg).items()}
-
     def _on_record(self) -> None:
         s = self.backend.latest()
         self.commands.event("record", not (s is not None and s.recording))
@@ -392,7 +384,7 @@ class App:
         self._shown_scenario = name
         self.commands.event("scenario", name)
         self._gains = self._config_gains(cfg)
-        self._show_toggles(self._config_toggles(cfg))
+        self._show_toggles(config_toggles(cfg))
         self._show_gains()
         self.gizmo.position = tuple(cfg.target.start_m)
         self.gizmo.visible = cfg.target.enabled
