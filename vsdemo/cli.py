@@ -4,7 +4,6 @@ unusable output folder) prints one line ``error: ...`` and exits with code 2, no
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from pathlib import Path
 
@@ -96,9 +95,6 @@ def main(argv: list[str] | None = None) -> int:
             out = prepare_output_dir(args.out, args.overwrite)
             from .headless import run_headless
 
-            # Ctrl-C (SIGINT) finishes the run cleanly, also when the shell started it with SIGINT
-            # ignored (a background job of a non-interactive shell), as the UI does.
-            signal.signal(signal.SIGINT, signal.default_int_handler)
             summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video)
             verdict = "passed" if summary["success"]["passed"] else "FAILED: " + "; ".join(summary["success"]["failures"])
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "

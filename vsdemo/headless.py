@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -149,14 +151,23 @@ class RecordedRun:
 
 def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: bool = True,
                  video: bool = False) -> dict:
-    """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there."""
+    """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there.
+
+    Ctrl-C (SIGINT) ends the run at the next tick boundary, so that the log, the recorded rows
+    and the summary all end on the same whole tick (an interrupt in the middle of a tick or of a
+    log write would leave them one row apart). Installed here also when the shell started the
+    process with SIGINT ignored (a background job of a non-interactive shell)."""
     loop = ClosedLoop(cfg)
     recording = RecordedRun(loop, out_dir, video)
+    interrupted = threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     n_ticks = round(cfg.duration_s / cfg.sim.dt_control_s)
     progress = Progress(cfg.duration_s, show_progress)
     complete, reason = False, ""
     try:
-        while loop.tick < n_ticks:
+        while loop.tick < n_ticks and not interrupted.is_set():
             loop.step()
             recording.after_tick()
             progress.update(loop.t)
@@ -164,14 +175,18 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
                 reason = "fell"
                 break
         else:
-            complete = True
-    except KeyboardInterrupt:
-        reason = "interrupted"
+            complete = not interrupted.is_set()
+    except KeyboardInterrupt:  # not the main thread: Python's own handler
+        interrupted.set()
     finally:
+        if interrupted.is_set():
+            reason = "interrupted"
         progress.update(loop.t, force=True)
         progress.close()
         summary = recording.finish(complete, reason)
         loop.close()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return summary
 
 
