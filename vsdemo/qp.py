@@ -137,6 +137,9 @@ class QPLayout:
             np.minimum(p.ub[b.cols], b.upper, out=p.ub[b.cols])
         for c in constraints:
             self._write(p, c)
+        for b in (p.l, p.u):  # ±inf from a constraint -> ±INF: both solvers want finite bounds
+            np.maximum(b, -INF, out=b)
+            np.minimum(b, INF, out=b)
         return p
 
     def _write(self, p: QPProblem, c: Constraint) -> None:
@@ -153,8 +156,7 @@ class QPLayout:
                 p.A[rows, c.slack_cols] = -np.eye(rows.stop - rows.start)
             self._written[c.name] = key
         p.A[rows, c.cols] = c.A
-        np.minimum(np.maximum(c.lower, -INF, out=p.l[rows]), INF, out=p.l[rows])
-        np.minimum(np.maximum(c.upper, -INF, out=p.u[rows]), INF, out=p.u[rows])
+        p.l[rows], p.u[rows] = c.lower, c.upper  # clipped to ±INF once for all rows (assemble)
         p.is_equality[rows] = c.equality
 
     def write_inactive(self, c) -> None:

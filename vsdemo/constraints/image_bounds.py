@@ -26,6 +26,8 @@ take ~600 iterations, 8 ms).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..camera import PinholeCamera, points_in_camera
@@ -35,17 +37,21 @@ from ..state import LOCAL, RobotState
 from .base import RowConstraint
 
 
-def avoidance_bound(e_k: np.ndarray, e_bar: np.ndarray, delta_s: float, delta_i: float,
-                    xi: float, xi_off: float) -> tuple[np.ndarray, np.ndarray]:
-    """Right-hand side of eq. 30 per row, and which rows are active (e_k > e_i).
-
-    Returns (rhs, active): rhs = ξ (e_k − e_s)/(e_i − e_s) − ξ_off where active, +INF elsewhere.
-    """
+def avoidance_rhs(e_k: float, e_bar: float, delta_s: float, delta_i: float, xi: float, xi_off: float):
+    """Right-hand side of eq. 30 for one row: ξ (e_k − e_s)/(e_i − e_s) − ξ_off while the row acts
+    (e_k > e_i), None otherwise (NaN e_k included)."""
     e_s, e_i = e_bar - delta_s, e_bar - delta_i
-    active = np.isfinite(e_k) & (e_k > e_i)
-    ratio = (e_k - e_s) / (e_i - e_s)
-    rhs = np.where(active, xi * ratio - xi_off, INF)
-    return rhs, active
+    if not (e_k > e_i and math.isfinite(e_k)):
+        return None
+    return xi * (e_k - e_s) / (e_i - e_s) - xi_off
+
+
+def avoidance_bound(e_k: np.ndarray, e_bar: np.ndarray, delta_s, delta_i, xi: float, xi_off: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`avoidance_rhs` per row (arrays, broadcast): (rhs, active), rhs = +INF where inactive."""
+    rows = zip(*(a.tolist() for a in np.broadcast_arrays(e_k, e_bar, delta_s, delta_i)))
+    rhs = [avoidance_rhs(e, b, d_s, d_i, xi, xi_off) for e, b, d_s, d_i in rows]
+    active = np.array([r is not None for r in rhs], dtype=bool)
+    return np.array([INF if r is None else r for r in rhs]), active
 
 
 class ImageBoundsBase(RowConstraint):
@@ -76,33 +82,36 @@ class ImageBoundsBase(RowConstraint):
         self._hi = np.full(rows, INF)
         self._constraint = Constraint(name, self._A, self._lo, self._hi, qdd_cols)
 
-    def _px_to_normalized(self, axis: np.ndarray) -> np.ndarray:
-        """Per-row focal length, to convert the pixel margins δ (eq. 28)."""
-        return np.where(axis == 0, self.camera.fx, self.camera.fy)
-
     def _build(self, state: RobotState, x, y, Z, valid, point_of_row, axis, sign, e_bar) -> Constraint:
         """Rows for points (x, y, Z)[point_of_row]: sign·e[axis] ≤ e_bar, through eq. 31.
 
-        Which rows act (eq. 30) depends on the image positions alone, for all rows at once;
-        only the acting rows are computed: Le, ė and the drift of their points (eq. 7, 8, 17-19;
-        a few points, where plain float math beats numpy's per-call cost), then every acting
-        row's products in one go. Inactive rows are zero with an infinite bound: the same
-        (vacuous) inequality, which the solver skips."""
-        ok = valid & np.isfinite(x + y + Z) & (Z > 0)  # a NaN or inf in any of them fails
-        e_k = sign * np.where(axis == 0, x[point_of_row], y[point_of_row])
-        e_k[~ok[point_of_row]] = np.nan
-        f = self._px_to_normalized(axis)
-        rhs, active = avoidance_bound(e_k, e_bar, self.safety_px / f, self.interactive_px / f, self.xi, self.xi_off)
-        self.active = active
+        Which rows act (eq. 30) depends on the image positions alone; only the acting rows are
+        computed: Le, ė and the drift of their points (eq. 7, 8, 17-19), then every acting row's
+        products in one go. The per-row logic is plain float math over a few points (numpy's
+        per-call cost on 5-element arrays was most of this constraint's time). The arguments are
+        lists, one entry per point (x, y, Z, valid) or per row. Inactive rows are zero with an
+        infinite bound: the same (vacuous) inequality, which the solver skips."""
+        fx, fy = self.camera.fx, self.camera.fy
+        ok = [v and z > 0 and (a + b + z) - (a + b + z) == 0.0  # a NaN or inf fails the last test
+              for v, a, b, z in zip(valid, x, y, Z)]
+        acting = []  # (row, point, axis, sign, rhs of eq. 30)
+        for r, (p, a, s, bar) in enumerate(zip(point_of_row, axis, sign, e_bar)):
+            if ok[p]:
+                f = fx if a == 0 else fy  # the pixel margins δ in normalized units (eq. 28)
+                rhs = avoidance_rhs(s * (x[p] if a == 0 else y[p]), bar, self.safety_px / f,
+                                    self.interactive_px / f, self.xi, self.xi_off)
+                if rhs is not None:
+                    acting.append((r, p, a, s, rhs))
+        self.active.fill(False)
         self._A.fill(0.0)
         self._hi.fill(INF)
-        rows = np.nonzero(active)[0]
-        if len(rows):
-            p, a, s = point_of_row[rows], axis[rows], sign[rows]
+        if acting:
+            rows, points, a, s, rhs = (np.array(c) for c in zip(*acting))
+            self.active[rows] = True
             Jp = state.jacobian(self.camera_frame_id, LOCAL)      # cached: shared with the gaze task
             v_c = state.twist(self.camera_frame_id, LOCAL)
             a_c = state.spatial_drift(self.camera_frame_id, LOCAL)
-            terms = [point_acceleration_terms(x[i], y[i], Z[i], v_c, a_c, self.use_Le_dot) for i in p.tolist()]
+            terms = [point_acceleration_terms(x[i], y[i], Z[i], v_c, a_c, self.use_Le_dot) for i in points.tolist()]
             L, e_dot, drift = (np.array(t) for t in zip(*terms))  # (k, 2, 6), (k, 2), (k, 2)
             k = np.arange(len(rows))
             # Eq. 31 divided by ½Δt² (the same inequality): rows in feature-acceleration units
@@ -110,7 +119,7 @@ class ImageBoundsBase(RowConstraint):
             # weights and the QP stays well conditioned.
             scale = 0.5 * self.dt * self.dt
             self._A[rows] = (s[:, None] * L[k, a]) @ Jp            # sign · Le row · Jp
-            self._hi[rows] = (rhs[rows] - s * e_dot[k, a] * self.dt) / scale - s * drift[k, a]
+            self._hi[rows] = (rhs - s * e_dot[k, a] * self.dt) / scale - s * drift[k, a]
         self._constraint.slack_cols = self.slack_cols  # set by the controller (add_constraint)
         return self._constraint
 
@@ -123,11 +132,11 @@ class FieldOfView(ImageBoundsBase):
         super().__init__("fov", camera, camera_frame_id, qdd_cols, 4 * n_points, dt,
                          safety_px, interactive_px, xi, xi_off, use_Le_dot)
         x_lo, x_hi, y_lo, y_hi = self.bounds_xy
-        # Per point: x ≤ x_hi, −x ≤ −x_lo, y ≤ y_hi, −y ≤ −y_lo.
-        self._point = np.repeat(np.arange(n_points), 4)
-        self._axis = np.tile([0, 0, 1, 1], n_points)
-        self._sign = np.tile([1.0, -1.0, 1.0, -1.0], n_points)
-        self._e_bar = np.tile([x_hi, -x_lo, y_hi, -y_lo], n_points)
+        # Per point: x ≤ x_hi, −x ≤ −x_lo, y ≤ y_hi, −y ≤ −y_lo (per row: point, axis, sign, ē).
+        self._point = [i for i in range(n_points) for _ in range(4)]
+        self._axis = [0, 0, 1, 1] * n_points
+        self._sign = [1.0, -1.0, 1.0, -1.0] * n_points
+        self._e_bar = [x_hi, -x_lo, y_hi, -y_lo] * n_points
         self.points = (np.full(n_points, np.nan),) * 3
         self.valid = np.zeros(n_points, dtype=bool)
 
@@ -137,14 +146,12 @@ class FieldOfView(ImageBoundsBase):
         self.valid = np.asarray(valid, dtype=bool)
 
     def constraint(self, state: RobotState) -> Constraint:
-        x, y, Z = self.points
-        return self._build(state, x, y, Z, self.valid, self._point, self._axis, self._sign, self._e_bar)
+        x, y, Z = (c.tolist() for c in self.points)
+        return self._build(state, x, y, Z, self.valid.tolist(), self._point, self._axis, self._sign, self._e_bar)
 
 
 # The four sides of the image an occluder point can be held beyond: (axis, sign).
 SIDES = ((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))  # left, right, top, bottom
-_SIDE_AXIS = np.array([a for a, _ in SIDES])
-_SIDE_SIGN = np.array([s for _, s in SIDES])
 
 
 class OcclusionAvoidance(ImageBoundsBase):
@@ -167,30 +174,30 @@ class OcclusionAvoidance(ImageBoundsBase):
         self.points_world = points_world
         self.side = np.zeros(len(points_world), dtype=int)
         self.projected = np.full((len(points_world), 3), np.nan)  # x, y, Z in the model camera
-        self._all_points = np.arange(len(points_world))  # one row per point
-        self._edges = np.array(self.bounds_xy)  # per side (left, right, top, bottom), normalized
-        self._side_scale = _SIDE_SIGN * np.where(_SIDE_AXIS == 0, camera.fx, camera.fy)
-
-    def outside_px(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """(N, 4) how far [px] each point lies beyond each side (negative: inside that side)."""
-        return self._beyond(np.stack([x, y], axis=1))
-
-    def _beyond(self, xy: np.ndarray) -> np.ndarray:
-        """outside_px of (N, 2) points: sign · (coordinate − edge) · focal, per side."""
-        return (xy[:, _SIDE_AXIS] - self._edges) * self._side_scale
+        self._all_points = list(range(len(points_world)))  # one row per point
+        # Per side (left, right, top, bottom): its edge ē (normalized) and sign · focal, so that
+        # (coordinate − edge) · scale is how far [px] a point lies beyond it (< 0: inside).
+        self._edges = self.bounds_xy
+        self._side_scale = [s * (camera.fx if a == 0 else camera.fy) for a, s in SIDES]
 
     def constraint(self, state: RobotState) -> Constraint:
         P = points_in_camera(state.placement(self.camera_frame_id), self.points_world)
-        Z = P[:, 2]
-        valid = Z > 1e-6
-        xy = P[:, :2] / np.where(valid, Z, 1.0)[:, None]
-        xy[~valid] = np.nan
-        self.projected[:, :2], self.projected[:, 2] = xy, Z
-        beyond = self._beyond(xy)
-        best = np.argmax(np.where(valid[:, None], beyond, -np.inf), axis=1)
-        self.side = np.where(~self.active | ~valid, best, self.side)
-        axis = _SIDE_AXIS[self.side]
-        inward = -_SIDE_SIGN[self.side]  # held beyond side: inward coordinate ≤ ē
-        # Beyond the left edge: x ≤ x_lo (upper form, ē = x_lo); beyond the right: −x ≤ −x_hi.
-        e_bar = inward * self._edges[self.side]
-        return self._build(state, xy[:, 0], xy[:, 1], Z, valid, self._all_points, axis, inward, e_bar)
+        was_active, sides = self.active.tolist(), self.side.tolist()
+        x, y, Z, valid, axis, inward, e_bar = [], [], [], [], [], [], []
+        nan = math.nan
+        for i, (X, Y, depth) in enumerate(P.tolist()):  # a few points: plain floats (see _build)
+            ok = depth > 1e-6
+            xy = (X / depth, Y / depth) if ok else (nan, nan)
+            if ok and not was_active[i]:  # choose the side; locked while the row acts
+                beyond = [(xy[a] - edge) * scale for (a, _), edge, scale in zip(SIDES, self._edges, self._side_scale)]
+                sides[i] = max(range(4), key=beyond.__getitem__)
+            elif not ok:
+                sides[i] = 0
+            a, s = SIDES[sides[i]]
+            # Held beyond a side: inward coordinate ≤ ē, e.g. beyond the left edge x ≤ x_lo,
+            # beyond the right −x ≤ −x_hi.
+            x.append(xy[0]), y.append(xy[1]), Z.append(depth), valid.append(ok)
+            axis.append(a), inward.append(-s), e_bar.append(-s * self._edges[sides[i]])
+        self.side[:] = sides
+        self.projected[:] = np.array([x, y, Z]).T
+        return self._build(state, x, y, Z, valid, self._all_points, axis, inward, e_bar)
