@@ -284,7 +284,10 @@ def test_ui_in_a_real_browser(browser_ui):
          detail=lambda: f"peak {peak:.1f} px, {describe(ui.snapshot())}")
     poll(lambda: re.search(r"gaze\s+converged", page_text(page)), 20, "'converged' on the page")
     error_px = status_value(page, "gaze error")
-    assert error_px is not None and error_px < 3.0, page_text(page)
+    # "converged" is ‖e‖∞ below converged_below (normalized); the page shows ‖e‖₂ in pixels.
+    cam_model = ui.snapshot().camera
+    converged_px = math.sqrt(2) * ui.cfg.gaze.converged_below * max(cam_model.fx, cam_model.fy)
+    assert error_px is not None and error_px < converged_px, page_text(page)
 
     log(f"gaze converged after a {peak:.1f} px peak")
     # --- the camera panel shows the new view (the head turned up).

@@ -63,6 +63,7 @@ class ServedUI:
     def __init__(self, cfg: RunConfig, runs_dir: Path = Path("runs"), start_timeout_s: float = 90.0):
         from . import run_ui
 
+        self.cfg = cfg
         self.port = free_port()
         self.runs_dir = runs_dir
         self.stop = threading.Event()
