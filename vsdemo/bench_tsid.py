@@ -423,12 +423,17 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m vsdemo.bench_tsid", description=__doc__.splitlines()[0])
     p.add_argument("--ticks", type=int, default=2000)
+    p.add_argument("--json", help="write the figures to this file (stdout also carries PyBullet's banner)")
     args = p.parse_args(argv)
     try:
-        print(json.dumps(compare_with_tsid(args.ticks), indent=2))
+        text = json.dumps(compare_with_tsid(args.ticks), indent=2)
     except ImportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    else:
+        print(text)
     return 0
 
 
