@@ -9,8 +9,10 @@ import pinocchio as pin
 import pytest
 
 from vsdemo.config import load_run_config
+from vsdemo.constraints.joint_limits import JointLimits
 from vsdemo.controller import TickTiming, TimingHistory, WholeBodyController
 from vsdemo.qp import INF, Bounds, Constraint, NoSolution, Objective, QPLayout, make_solver
+from vsdemo.state import RobotState
 
 
 def make_controller(robot, *sets):
@@ -222,3 +224,31 @@ def test_timing_history_last_n_in_tick_order_across_the_wrap():
     history = TimingHistory(5)
     history.append(TickTiming(1.0, 0.0, 0.0))
     assert history.last(3)[:, 0].tolist() == [1.0]
+
+
+def test_joint_limit_bounds_are_the_velocity_dampers(robot):
+    """The q̈ bounds of joint_limits.py against its docstring's formulas, written out, for
+    joints far from, inside the interactive zone of, past the safety distance of and beyond
+    each limit, with velocities toward and away from them."""
+    dt, f_i, f_s, xi = 0.005, 0.1, 0.01, 0.5
+    limits = JointLimits(robot, slice(0, robot.nv), dt, f_i, f_s, xi)
+    rng = np.random.default_rng(5)
+    lo_q, hi_q = robot.q_lower, robot.q_upper
+    span = hi_q - lo_q
+    q = robot.neutral_half_sitting()
+    v = np.zeros(robot.nv)
+    fractions = np.tile([-0.02, 0.005, 0.05, 0.5, 0.95, 0.995, 1.02], robot.n_joints)[: robot.n_joints]
+    q[7:] = lo_q + rng.permutation(fractions) * span
+    v[6:] = rng.uniform(-2.0, 2.0, robot.n_joints)
+    state = RobotState(robot)
+    state.update(q, v)
+    b = limits.bounds(state)
+    d_low, d_up = q[7:] - lo_q, hi_q - q[7:]
+    d_i, d_s = f_i * span, f_s * span
+    v_lo = np.where(d_low < d_i, -xi * (d_low - d_s) / (d_i - d_s), -np.inf)
+    v_hi = np.where(d_up < d_i, xi * (d_up - d_s) / (d_i - d_s), np.inf)
+    v_lo, v_hi = np.maximum(v_lo, -robot.v_max), np.minimum(v_hi, robot.v_max)
+    v_lo = np.minimum(v_lo, v_hi)
+    np.testing.assert_allclose(b.lower, (v_lo - v[6:]) / dt, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(b.upper, (v_hi - v[6:]) / dt, rtol=1e-12, atol=1e-9)
+    assert b.cols == slice(6, robot.nv)

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..qp import INF, Bounds, Constraint
 from ..robot import Robot
-from ..state import LOCAL, WORLD_ALIGNED, RobotState
+from ..state import LOCAL, RobotState
 from .base import RowConstraint
 
 
@@ -28,23 +28,25 @@ class ContactSet:
         self._loaded_key: tuple | None = None
         self.Jc = np.zeros((3 * self.n_points, robot.nv))  # rows: point-major, xyz
         n_feet = len(self.feet)
-        self._corners = np.array([self.points[f].corners_in_frame for f in self.feet])  # (feet, 4, 3)
+        corners = np.array([self.points[f].corners_in_frame for f in self.feet])  # (feet, 4, 3)
         self._frames = [self.points[f].frame_id for f in self.feet]
-        # Per corner, [I  −[r]×] maps a foot's world-aligned twist to the corner's velocity.
-        self._G = np.zeros((n_feet, 4, 3, 6))
-        self._G[..., :3] = np.eye(3)
+        # Per corner p (in the foot frame), [I  −[p]×] maps the foot's LOCAL twist [v; ω] to the
+        # corner's velocity v + ω × p in foot axes (constant: the corners are fixed in the foot).
+        G = np.zeros((n_feet, 4, 3, 6))
+        G[..., :3] = np.eye(3)
+        p = corners
+        G[..., 0, 4], G[..., 0, 5] = p[..., 2], -p[..., 1]   # −[p]× = [[0, pz, −py],
+        G[..., 1, 3], G[..., 1, 5] = -p[..., 2], p[..., 0]   #          [−pz, 0, px],
+        G[..., 2, 3], G[..., 2, 4] = p[..., 1], -p[..., 0]   #          [py, −px, 0]]
+        self._G_local = G
 
     def update(self, state: RobotState) -> None:
-        """Jc rows of the 4 corners of each foot from ONE frame Jacobian per foot: the velocity of
-        a point at r = R p from the frame origin is v_o + ω × r, i.e. J_p = [I  −[r]×] J."""
+        """Jc rows of the 4 corners of each foot from the foot's LOCAL Jacobian (the one the
+        contact rows use): a corner's world velocity is R (v + ω × p), i.e. J_p = R [I  −[p]×] J."""
         R = np.array([state.placement(f).rotation for f in self._frames])      # (feet, 3, 3)
-        r = self._corners @ R.transpose(0, 2, 1)                                # (feet, 4, 3), world axes
-        G = self._G
-        G[..., 0, 4], G[..., 0, 5] = r[..., 2], -r[..., 1]   # −[r]× = [[0, rz, −ry],
-        G[..., 1, 3], G[..., 1, 5] = -r[..., 2], r[..., 0]   #          [−rz, 0, rx],
-        G[..., 2, 3], G[..., 2, 4] = r[..., 1], -r[..., 0]   #          [ry, −rx, 0]]
-        J = np.array([state.jacobian(f, WORLD_ALIGNED) for f in self._frames])  # (feet, 6, nv)
-        np.matmul(G.reshape(len(R), 12, 6), J, out=self.Jc.reshape(len(R), 12, -1))
+        J = np.array([state.jacobian(f, LOCAL) for f in self._frames])          # (feet, 6, nv)
+        G_world = R[:, None] @ self._G_local                                    # (feet, 4, 3, 6)
+        np.matmul(G_world.reshape(len(R), 12, 6), J, out=self.Jc.reshape(len(R), 12, -1))
 
     def loaded_points(self) -> np.ndarray:
         """(n_points,) bool: which points may carry force (read-only; the same array while the

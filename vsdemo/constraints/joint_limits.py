@@ -27,29 +27,29 @@ class JointLimits:
                  safety_fraction: float, damper_gain_rad_s: float):
         self.q_min, self.q_max, self.v_max = robot.q_lower, robot.q_upper, robot.v_max
         span = self.q_max - self.q_min
-        self.d_i = interactive_fraction * span
-        self.d_s = safety_fraction * span
-        self.xi = damper_gain_rad_s
-        self.dt = dt
+        d_i, d_s = interactive_fraction * span, safety_fraction * span
+        # The dampers are affine in q: toward the lower limit −ξ (q − q_min − d_s)/(d_i − d_s)
+        # = c_lo − a q, toward the upper ξ (q_max − q − d_s)/(d_i − d_s) = c_hi − a q.
+        self._a = damper_gain_rad_s / (d_i - d_s)
+        self._c_lo = self._a * (self.q_min + d_s)
+        self._c_hi = self._a * (self.q_max - d_s)
+        self._zone_lo, self._zone_hi = self.q_min + d_i, self.q_max - d_i  # the dampers act beyond
+        self._inv_dt = 1.0 / dt
         n = robot.n_joints
         self.cols = slice(qdd_cols.stop - n, qdd_cols.stop)
         self._lo = np.empty(n)
         self._hi = np.empty(n)
-        self.active = np.zeros(n, dtype=bool)
         self._bounds = Bounds(self.name, self._lo, self._hi, self.cols)
 
     def bounds(self, state: RobotState) -> Bounds:
         n = len(self.q_min)
-        q, v, dt = state.q[-n:], state.v[-n:], self.dt
-        d_low, d_up = q - self.q_min, self.q_max - q
-        ratio_low = (d_low - self.d_s) / (self.d_i - self.d_s)
-        ratio_up = (d_up - self.d_s) / (self.d_i - self.d_s)
-        v_lo = np.where(d_low < self.d_i, -self.xi * ratio_low, -INF)
-        v_hi = np.where(d_up < self.d_i, self.xi * ratio_up, INF)
-        self.active = (d_low < self.d_i) | (d_up < self.d_i)
-        v_lo = np.maximum(v_lo, -self.v_max)
-        v_hi = np.minimum(v_hi, self.v_max)
-        v_lo = np.minimum(v_lo, v_hi)  # keep the box non-empty when both sides bind
-        self._lo[:] = (v_lo - v) / dt
-        self._hi[:] = (v_hi - v) / dt
+        q, v = state.q[-n:], state.v[-n:]
+        a_q = self._a * q
+        v_lo = np.where(q < self._zone_lo, self._c_lo - a_q, -INF)
+        v_hi = np.where(q > self._zone_hi, self._c_hi - a_q, INF)
+        np.maximum(v_lo, -self.v_max, out=v_lo)
+        np.minimum(v_hi, self.v_max, out=v_hi)
+        np.minimum(v_lo, v_hi, out=v_lo)  # keep the box non-empty when both sides bind
+        np.multiply(v_lo - v, self._inv_dt, out=self._lo)  # q̇ + Δt q̈ ≥ v_lo
+        np.multiply(v_hi - v, self._inv_dt, out=self._hi)
         return self._bounds
