@@ -329,3 +329,24 @@ def test_theta_u_rate_coefficient_is_derivative_of_the_series():
         assert F._c_and_g(theta)[1] == pytest.approx(dc_fd / theta, rel=1e-6)
     below, above = F._c_and_g(0.1 * (1 - 1e-12)), F._c_and_g(0.1 * (1 + 1e-12))
     assert below == pytest.approx(above, rel=1e-9)
+
+
+@pytest.mark.parametrize("use_Le_dot", [True, False])
+def test_point_acceleration_terms_are_eq_8_with_the_matrices(use_Le_dot):
+    """The plain-float expansion of eq. 8 equals its matrix form: Le v, Le a + L̇e v."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        x, y, Z = rng.uniform(-0.6, 0.6), rng.uniform(-0.5, 0.5), rng.uniform(0.2, 4.0)
+        v, a = rng.standard_normal(6), rng.standard_normal(6)
+        Le, e_dot, drift = F.point_acceleration_terms(x, y, Z, v, a, use_Le_dot)
+        Le_ref = F.point_interaction_matrix(x, y, Z)
+        drift_ref = Le_ref @ a
+        if use_Le_dot:
+            drift_ref = drift_ref + F.point_interaction_matrix_rate(x, y, Z, *F.point_feature_rates(x, y, Z, v)) @ v
+        np.testing.assert_allclose(Le, Le_ref, rtol=1e-14)
+        np.testing.assert_allclose(e_dot, Le_ref @ v, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(drift, drift_ref, rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="depth"):
+        F.point_acceleration_terms(0.1, 0.1, -1.0, v, a)
+    with pytest.raises(ValueError, match="finite"):
+        F.point_acceleration_terms(0.1, 0.1, 1.0, np.full(6, np.nan), a)

@@ -94,6 +94,30 @@ def project_point(P_camera) -> tuple[float, float, float]:
     return X / Z, Y / Z, Z
 
 
+# The rows of eq. 17-19 as float tuples: the matrix functions below are these as arrays, and
+# point_acceleration_terms (every tick, for every servoed or bounded point) multiplies them out
+# in plain floats, where numpy's per-call cost on 2x6 arrays was most of its time.
+
+def _le_rows(x: float, y: float, Z: float) -> tuple[tuple, tuple]:
+    iZ = 1.0 / Z
+    return ((-iZ, 0.0, x * iZ, x * y, -(1.0 + x * x), y),
+            (0.0, -iZ, y * iZ, 1.0 + y * y, -x * y, -x))
+
+
+def _depth_rate_row(x: float, y: float, Z: float) -> tuple:
+    return (0.0, 0.0, -1.0, -y * Z, x * Z, 0.0)
+
+
+def _le_dot_rows(x: float, y: float, Z: float, xdot: float, ydot: float, Zdot: float) -> tuple[tuple, tuple]:
+    iZ2 = 1.0 / (Z * Z)
+    return ((Zdot * iZ2, 0.0, (xdot * Z - x * Zdot) * iZ2, xdot * y + x * ydot, -2.0 * x * xdot, ydot),
+            (0.0, Zdot * iZ2, (ydot * Z - y * Zdot) * iZ2, 2.0 * y * ydot, -xdot * y - x * ydot, -xdot))
+
+
+def _dot(row: tuple, v: list) -> float:
+    return row[0] * v[0] + row[1] * v[1] + row[2] * v[2] + row[3] * v[3] + row[4] * v[4] + row[5] * v[5]
+
+
 def point_interaction_matrix(x: float, y: float, Z: float) -> np.ndarray:
     """Eq. 17: Le (2x6) of the image point (x, y) at depth Z, so that [ẋ; ẏ] = Le v_camera.
 
@@ -102,11 +126,7 @@ def point_interaction_matrix(x: float, y: float, Z: float) -> np.ndarray:
     """
     Z = _check_depth(Z, "point_interaction_matrix")
     _check_finite("point_interaction_matrix", x=x, y=y)
-    iZ = 1.0 / Z
-    return np.array([
-        [-iZ, 0.0, x * iZ, x * y, -(1.0 + x * x), y],
-        [0.0, -iZ, y * iZ, 1.0 + y * y, -x * y, -x],
-    ])
+    return np.array(_le_rows(x, y, Z))
 
 
 def point_depth_rate_row(x: float, y: float, Z: float) -> np.ndarray:
@@ -116,7 +136,7 @@ def point_depth_rate_row(x: float, y: float, Z: float) -> np.ndarray:
     """
     Z = _check_depth(Z, "point_depth_rate_row")
     _check_finite("point_depth_rate_row", x=x, y=y)
-    return np.array([0.0, 0.0, -1.0, -y * Z, x * Z, 0.0])
+    return np.array(_depth_rate_row(x, y, Z))
 
 
 def point_feature_rates(x: float, y: float, Z: float, v_camera) -> tuple[float, float, float]:
@@ -137,27 +157,27 @@ def point_interaction_matrix_rate(x: float, y: float, Z: float,
     """
     Z = _check_depth(Z, "point_interaction_matrix_rate")
     _check_finite("point_interaction_matrix_rate", x=x, y=y, xdot=xdot, ydot=ydot, Zdot=Zdot)
-    iZ2 = 1.0 / (Z * Z)
-    return np.array([
-        [Zdot * iZ2, 0.0, (xdot * Z - x * Zdot) * iZ2,
-         xdot * y + x * ydot, -2.0 * x * xdot, ydot],
-        [0.0, Zdot * iZ2, (ydot * Z - y * Zdot) * iZ2,
-         2.0 * y * ydot, -xdot * y - x * ydot, -xdot],
-    ])
+    return np.array(_le_dot_rows(x, y, Z, xdot, ydot, Zdot))
 
 
 def point_acceleration_terms(x: float, y: float, Z: float, v_camera, a_camera,
                              use_Le_dot: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 8 for an image point: (Le, ė, drift) with ė = Le v and ë = Le (Jp q̈) + drift,
     drift = Le J̇p q̇ + L̇e Jp q̇, from the camera twist v = Jp q̇ and its spatial drift
-    a = J̇p q̇ (both LOCAL). Without ``use_Le_dot`` the L̇e term is left out."""
-    Le = point_interaction_matrix(x, y, Z)                                    # eq. 17
-    e_dot = Le @ v_camera                                                     # eq. 7
-    drift = Le @ a_camera
+    a = J̇p q̇ (both LOCAL, arrays of 6). Without ``use_Le_dot`` the L̇e term is left out.
+    Raises ValueError like the matrix functions (a point behind the camera, a non-finite input)."""
+    Z = _check_depth(Z, "point_acceleration_terms")
+    _check_finite("point_acceleration_terms", x=x, y=y)
+    v, a = v_camera.tolist(), a_camera.tolist()
+    L1, L2 = _le_rows(x, y, Z)                                                # eq. 17
+    xdot, ydot = _dot(L1, v), _dot(L2, v)                                     # eq. 7
+    d1, d2 = _dot(L1, a), _dot(L2, a)
     if use_Le_dot:
-        Zdot = float(point_depth_rate_row(x, y, Z) @ v_camera)               # eq. 19
-        drift += point_interaction_matrix_rate(x, y, Z, e_dot[0], e_dot[1], Zdot) @ v_camera  # eq. 18
-    return Le, e_dot, drift
+        Zdot = _dot(_depth_rate_row(x, y, Z), v)                              # eq. 19
+        Ld1, Ld2 = _le_dot_rows(x, y, Z, xdot, ydot, Zdot)                    # eq. 18
+        d1, d2 = d1 + _dot(Ld1, v), d2 + _dot(Ld2, v)
+    _check_finite("point_acceleration_terms", xdot=xdot, ydot=ydot, drift_x=d1, drift_y=d2)
+    return np.array((L1, L2)), np.array((xdot, ydot)), np.array((d1, d2))
 
 
 # --------------------------------------------------------------- PBVS translation (20-22)

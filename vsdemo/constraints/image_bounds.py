@@ -106,20 +106,24 @@ class ImageBoundsBase(RowConstraint):
         self._A.fill(0.0)
         self._hi.fill(INF)
         if acting:
-            rows, points, a, s, rhs = (np.array(c) for c in zip(*acting))
-            self.active[rows] = True
             Jp = state.jacobian(self.camera_frame_id, LOCAL)      # cached: shared with the gaze task
             v_c = state.twist(self.camera_frame_id, LOCAL)
             a_c = state.spatial_drift(self.camera_frame_id, LOCAL)
-            terms = [point_acceleration_terms(x[i], y[i], Z[i], v_c, a_c, self.use_Le_dot) for i in points.tolist()]
-            L, e_dot, drift = (np.array(t) for t in zip(*terms))  # (k, 2, 6), (k, 2), (k, 2)
-            k = np.arange(len(rows))
             # Eq. 31 divided by ½Δt² (the same inequality): rows in feature-acceleration units
             # [1/s²], like the visual tasks' residuals, so the slack weight compares with task
             # weights and the QP stays well conditioned.
-            scale = 0.5 * self.dt * self.dt
-            self._A[rows] = (s[:, None] * L[k, a]) @ Jp            # sign · Le row · Jp
-            self._hi[rows] = (rhs - s * e_dot[k, a] * self.dt) / scale - s * drift[k, a]
+            scale, dt = 0.5 * self.dt * self.dt, self.dt
+            terms, Le_rows, upper = {}, [], []
+            for _, p, a, s, rhs in acting:
+                if p not in terms:  # Le, ė, drift of the point (eq. 7, 8, 17-19), once per point
+                    terms[p] = point_acceleration_terms(x[p], y[p], Z[p], v_c, a_c, self.use_Le_dot)
+                Le, e_dot, drift = terms[p]
+                Le_rows.append(s * Le[a])
+                upper.append((rhs - s * e_dot[a] * dt) / scale - s * drift[a])
+            rows = [r for r, *_ in acting]
+            self.active[rows] = True
+            self._A[rows] = np.array(Le_rows) @ Jp                 # sign · Le row · Jp
+            self._hi[rows] = upper
         self._constraint.slack_cols = self.slack_cols  # set by the controller (add_constraint)
         return self._constraint
 
