@@ -187,21 +187,21 @@ class OcclusionAvoidance(ImageBoundsBase):
     def constraint(self, state: RobotState) -> Constraint:
         P = points_in_camera(state.placement(self.camera_frame_id), self.points_world)
         was_active, sides = self.active.tolist(), self.side.tolist()
-        x, y, Z, valid, axis, inward, e_bar = [], [], [], [], [], [], []
-        nan = math.nan
+        per_point = []  # (x, y, Z, valid, axis, inward sign, ē) of each point
         for i, (X, Y, depth) in enumerate(P.tolist()):  # a few points: plain floats (see _build)
             ok = depth > 1e-6
-            xy = (X / depth, Y / depth) if ok else (nan, nan)
+            xy = (X / depth, Y / depth) if ok else (math.nan, math.nan)
             if ok and not was_active[i]:  # choose the side; locked while the row acts
-                beyond = [(xy[a] - edge) * scale for (a, _), edge, scale in zip(SIDES, self._edges, self._side_scale)]
+                beyond = [(xy[a] - edge) * scale
+                          for (a, _), edge, scale in zip(SIDES, self._edges, self._side_scale)]
                 sides[i] = max(range(4), key=beyond.__getitem__)
             elif not ok:
                 sides[i] = 0
             a, s = SIDES[sides[i]]
             # Held beyond a side: inward coordinate ≤ ē, e.g. beyond the left edge x ≤ x_lo,
             # beyond the right −x ≤ −x_hi.
-            x.append(xy[0]), y.append(xy[1]), Z.append(depth), valid.append(ok)
-            axis.append(a), inward.append(-s), e_bar.append(-s * self._edges[sides[i]])
+            per_point.append((xy[0], xy[1], depth, ok, a, -s, -s * self._edges[sides[i]]))
+        x, y, Z, valid, axis, inward, e_bar = zip(*per_point) if per_point else [()] * 7
         self.side[:] = sides
         self.projected[:] = np.array([x, y, Z]).T
         return self._build(state, x, y, Z, valid, self._all_points, axis, inward, e_bar)
