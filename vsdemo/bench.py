@@ -10,7 +10,7 @@ Sections (all in one process and one run, so ratios compare like with like):
             (sideways and forward, 0.2 s on the torso) survived;
 - tsid:     our tick and TSID 1.10's on the same states and task set (needs
             benchmarks/build_tsid.sh; skipped with a one-line reason otherwise);
-- ui:       the interactive app's real-time-paced loop with 0 and with 2 headless Chromium
+- ui:       the interactive app's real-time-paced loop with 0, 1 and 2 headless Chromium
             clients, serial and lockstep camera (vsdemo/bench_ui.py; not in the default sections:
             it needs the test requirements and Debian's chromium).
 

@@ -1,4 +1,4 @@
-"""Benchmark section "ui": the interactive app's real-time-paced loop with 0 and with 2 browser
+"""Benchmark section "ui": the interactive app's real-time-paced loop with 0, 1 and 2 browser
 clients connected, in one run, for each camera pipeline.
 
 The UI is served as ``python app.py`` serves it (the loop in a child process); the clients are
@@ -55,12 +55,12 @@ def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
             row = {"0_clients": _window(ui.app, window_s)}
             with sync_playwright() as pw:
                 browser = launch_chromium(pw)
-                pages = [browser.new_context(viewport={"width": 1280, "height": 720}).new_page() for _ in range(2)]
-                for page in pages:
+                for n, key in ((1, "1_client"), (2, "2_clients")):  # one page more each window
+                    page = browser.new_context(viewport={"width": 1280, "height": 720}).new_page()
                     page.goto(ui.url)
-                wait_for(lambda: len(ui.app.server.get_clients()) == 2, 60, "2 clients")
-                time.sleep(5.0)  # the pages load the meshes first
-                row["2_clients"] = _window(ui.app, window_s)
+                    wait_for(lambda n=n: len(ui.app.server.get_clients()) == n, 60, f"{n} client(s)")
+                    time.sleep(5.0)  # the page loads the meshes first
+                    row[key] = _window(ui.app, window_s)
                 browser.close()
             out[pipeline] = row
         finally:
