@@ -111,14 +111,16 @@ model_error:               # paper IV-B: a joint offset in the controller's mode
 initial_posture: []        # [{joint, angle_rad}]: replaces half-sitting angles (start and posture ref)
 
 # Visibility inequalities (Sec. III, eq. 25-31): bounds are the image border; margins in pixels.
-# ξ, ξ_off are displacements per control step in normalized image units: ξ = 0.003 lets a feature
-# keep approaching at up to 0.6/s when it enters the interactive zone (faster than the gaze moves
-# features), so activation does not jump; ξ_off = 1e-4 then makes it recede at 0.02/s at e_s.
+# ξ, ξ_off are displacements per control step in normalized image units: a feature may keep
+# approaching at up to ξ/Δt when it enters the interactive zone; it must enter slower than that,
+# or the hard row asks the whole deceleration in one step (activation jumps). ξ_off = 1e-4 makes
+# it recede at 0.02/s at e_s.
 fov:                       # eq. 23: keep the tracked features (target, landmark) in the image
   enabled: false
   safety_px: 8.0           # δ_s
   interactive_px: 30.0     # δ_i (> δ_s)
-  xi: 0.003
+  xi: 0.004                # 0.8/s: fov's landmark enters at 0.64/s; with 0.003 (0.6/s) the row's
+                           # first step asked q̈ of 108 rad/s² and a foot turned 70 mrad (9 mm slip)
   xi_off: 1.0e-4
   hard: true               # slacks held at 0, released for a tick only if the QP is infeasible
   slack_weight: 1.0e+4     # eq. 15: w of the slacks when released (or always, if hard: false);
@@ -128,7 +130,7 @@ occlusion:                 # eq. 24: keep the wall's sampled edge out of the ima
   enabled: false
   safety_px: 8.0
   interactive_px: 30.0
-  xi: 0.003
+  xi: 0.003                # 0.6/s: the wall's points enter slower (gaze_occlusion slips 0.5 mm)
   xi_off: 1.0e-4
   hard: true
   slack_weight: 1.0e+4

@@ -24,6 +24,9 @@ def test_fov_keeps_every_constrained_feature_in_the_image():
     c = s["constraints"]["fov"]
     assert c["enabled"] and c["max_violation_px"] == 0.0   # on the TRUE projection, every tick
     assert c["active_fraction"] > 0.1                      # it did have to act
+    # The landmark enters the interactive zone slower than ξ/Δt, so the row does not ask the
+    # whole deceleration in one step (with ξ = 0.003 it did: a foot turned, 9 mm of slip).
+    assert s["max_foot_slip_m"] < 0.005
 
 
 def test_without_fov_the_same_script_pushes_the_landmark_out():
