@@ -60,5 +60,8 @@ def test_self_collision_pairs_stay_apart():
     c = s["constraints"]["self_collision"]
     assert c["min_distance_m"] >= c["safety_distance_m"] - 1e-3
     assert c["active_fraction"] > 0.1
+    # The hand holds its start pose until the first goal's time (0.5 s): the goal applied from
+    # t = 0 yanked the arm in the first ticks, and the feet slipped 4.7 mm.
+    assert s["max_foot_slip_m"] < 0.002
     unconstrained = run_scenario("self_collision", "torque", 6.0, "controller.self_collision.enabled=false")
     assert unconstrained["constraints"]["self_collision"]["min_distance_m"] < 0.0  # the goal IS inside

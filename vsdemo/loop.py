@@ -185,6 +185,11 @@ class ClosedLoop:
             self.hand_frame_id = robot.hand_frame_ids[h.hand]
             self._hand_link = self.sim.link_index[robot.cfg.hands[h.hand]]
             self.hand_goals = [(g.t_s, hand_goal_pose(g.position_m, g.rpy_rad)) for g in h.goals]
+            if self.hand_goals and self.hand_goals[0][0] > 0.0:
+                # Until the first goal's time the hand holds where it starts (the model's pose):
+                # the first goal applied from t = 0 yanked the arm at the first ticks (self_collision:
+                # q̈ up to 228 rad/s², 4.8 mm of foot slip in 15 ms).
+                self.hand_goals.insert(0, (0.0, self.controller.state.placement(self.hand_frame_id).copy()))
             self.hand = PoseTask(
                 "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
                 robot.nv, h.use_Le_dot, h.fade_s, self.dt,
@@ -250,7 +255,8 @@ class ClosedLoop:
         return any(t0 <= t < t1 for t0, t1 in self.cfg.target.hidden_intervals_s)
 
     def hand_goal(self, t: float) -> pin.SE3:
-        """The goal frame d of the hand task at time t (the last goal whose t_s has passed)."""
+        """The goal frame d of the hand task at time t: the last goal whose t_s has passed (before
+        a scenario's first goal, the hand's start pose, inserted at t = 0)."""
         goal = self.hand_goals[0][1]
         for t_s, T in self.hand_goals:
             if t >= t_s:
