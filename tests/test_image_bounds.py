@@ -7,7 +7,7 @@ import pytest
 
 from conftest import random_motion
 from vsdemo.camera import PinholeCamera, points_in_camera
-from vsdemo.constraints.image_bounds import INF, FieldOfView, OcclusionAvoidance, avoidance_bound
+from vsdemo.constraints.image_bounds import INF, FieldOfView, OcclusionAvoidance, avoidance_rhs
 from vsdemo.state import RobotState
 
 DT = 0.005
@@ -18,10 +18,9 @@ def test_activation_walk_free_interactive_past_safety():
     """ē = 1, δ_s = 0.1, δ_i = 0.3: e_s = 0.9, e_i = 0.7. The allowed step shrinks from ξ − ξ_off
     at e_i to −ξ_off at e_s and keeps decreasing (pushing back) past e_s: still active."""
     xi, xi_off = 0.01, 0.001
-    e = np.array([0.0, 0.69, 0.7001, 0.8, 0.9, 0.95, 1.0, 1.2])
-    rhs, active = avoidance_bound(e, np.ones_like(e), 0.1, 0.3, xi, xi_off)
-    assert list(active) == [False, False, True, True, True, True, True, True]
-    assert np.all(rhs[:2] == INF)
+    e = [0.0, 0.69, 0.7001, 0.8, 0.9, 0.95, 1.0, 1.2]
+    rhs = [avoidance_rhs(e_k, 1.0, 0.1, 0.3, xi, xi_off) for e_k in e]
+    assert [r is not None for r in rhs] == [False, False, True, True, True, True, True, True]
     np.testing.assert_allclose(rhs[2], xi * (0.7001 - 0.9) / (0.7 - 0.9) - xi_off)
     np.testing.assert_allclose(rhs[3], 0.5 * xi - xi_off)        # halfway: half the step
     np.testing.assert_allclose(rhs[4], -xi_off)                  # at the safety bound: recede
@@ -29,9 +28,9 @@ def test_activation_walk_free_interactive_past_safety():
     assert rhs[7] == pytest.approx(xi * (1.2 - 0.9) / (0.7 - 0.9) - xi_off)
 
 
-def test_nan_feature_is_inactive():
-    rhs, active = avoidance_bound(np.array([np.nan]), np.array([1.0]), 0.1, 0.3, 0.01, 0.0)
-    assert not active[0] and rhs[0] == INF
+def test_nan_or_infinite_feature_is_inactive():
+    for e_k in (np.nan, np.inf):
+        assert avoidance_rhs(e_k, 1.0, 0.1, 0.3, 0.01, 0.0) is None
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +66,7 @@ def displacement_gap(robot, moving_state, dt, use_Le_dot):
     e_k = inward * np.stack([x, y], 1)[np.arange(3), axis]
     e_bar = inward * np.array(occ.bounds_xy)[occ.side]
     f = np.where(axis == 0, CAMERA.fx, CAMERA.fy)
-    rhs, _ = avoidance_bound(e_k, e_bar, 1000.0 / f, 5000.0 / f, 0.01, 0.0)
+    rhs = np.array([avoidance_rhs(*row, 0.01, 0.0) for row in zip(e_k, e_bar, 1000.0 / f, 5000.0 / f)])
     # Row: A q̈ ≤ u with u = (rhs − ė Δt)/(½Δt²) − drift, so ė Δt + ½Δt²(A q̈ + drift) = rhs − ½Δt²(u − A q̈).
     predicted = rhs - 0.5 * dt * dt * (c.upper - c.A @ a)
     moved = pin.integrate(robot.model, q, v * dt + 0.5 * a * dt * dt)

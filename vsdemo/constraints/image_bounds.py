@@ -46,14 +46,6 @@ def avoidance_rhs(e_k: float, e_bar: float, delta_s: float, delta_i: float, xi: 
     return xi * (e_k - e_s) / (e_i - e_s) - xi_off
 
 
-def avoidance_bound(e_k: np.ndarray, e_bar: np.ndarray, delta_s, delta_i, xi: float, xi_off: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`avoidance_rhs` per row (arrays, broadcast): (rhs, active), rhs = +INF where inactive."""
-    rows = zip(*(a.tolist() for a in np.broadcast_arrays(e_k, e_bar, delta_s, delta_i)))
-    rhs = [avoidance_rhs(e, b, d_s, d_i, xi, xi_off) for e, b, d_s, d_i in rows]
-    active = np.array([r is not None for r in rhs], dtype=bool)
-    return np.array([INF if r is None else r for r in rhs]), active
-
-
 class ImageBoundsBase(RowConstraint):
     """Rows of eq. 31 for a stack of image points: (sign, axis, ē) per row, points per tick."""
 
