@@ -188,7 +188,7 @@ class ClosedLoop:
             if self.hand_goals and self.hand_goals[0][0] > 0.0:
                 # Until the first goal's time the hand holds where it starts (the model's pose):
                 # the first goal applied from t = 0 yanked the arm at the first ticks (self_collision:
-                # q̈ up to 228 rad/s², 4.8 mm of foot slip in 15 ms).
+                # q̈ up to 228 rad/s², 4.7 mm of foot slip in 15 ms).
                 self.hand_goals.insert(0, (0.0, self.controller.state.placement(self.hand_frame_id).copy()))
             self.hand = PoseTask(
                 "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
