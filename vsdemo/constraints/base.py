@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 
 class RowConstraint:
     """Rows ``lower ≤ A x[cols] ≤ upper`` of the QP, ``rows`` of them, fixed at set-up.
@@ -19,4 +17,4 @@ class RowConstraint:
     def deactivate(self) -> None:
         active = getattr(self, "active", None)
         if active is not None:
-            self.active = np.zeros_like(active)
+            active.fill(False)  # in place: called every tick while disabled

@@ -111,7 +111,7 @@ class FrictionCones(RowConstraint):
         self._hi = np.zeros(self.rows)
         self._f_lo = np.full(3 * n, -INF)
         self._f_hi = np.full(3 * n, INF)
-        self._bounds_key: tuple | None = None
+        self._bounds_loaded: np.ndarray | None = None  # the loaded_points() array the bounds are for
         self._bounds = Bounds(self.name, self._f_lo, self._f_hi, contacts.force_cols)
         self.cols = contacts.force_cols
         self._constraint = Constraint(self.name, self._A, self._lo, self._hi, self.cols, constant=True)
@@ -121,10 +121,9 @@ class FrictionCones(RowConstraint):
 
     def bounds(self) -> Bounds:
         loaded = self.contacts.loaded_points()
-        key = tuple(loaded.tolist())
-        if key == self._bounds_key:  # unchanged while the contacts are
+        if loaded is self._bounds_loaded:  # the same array while the contacts do not change
             return self._bounds
-        self._bounds_key = key
+        self._bounds_loaded = loaded
         lo, hi = self._f_lo, self._f_hi
         lo[:], hi[:] = -INF, INF
         lo[2::3] = np.where(loaded, self.min_normal_force_N, 0.0)  # unilateral, fz ≥ f_min

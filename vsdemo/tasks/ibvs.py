@@ -15,9 +15,9 @@ fades out over ``fade_s`` (its weight goes to 0) and fades back in when it is se
 
 from __future__ import annotations
 
-import numpy as np
-
 import math
+
+import numpy as np
 
 from ..features import point_acceleration_terms
 from ..perception import PointEstimate

@@ -33,13 +33,16 @@ class ForceRegularization(Task):
         self._objective = self._objective_buffer(np.eye(3 * n_points), 3 * n_points, identity=True)
         self.f_ref = self._objective.r  # the objective's r, refreshed in place
         self.f_ref[2::3] = weight_N / n_points
+        self._loaded: np.ndarray | None = None  # the (read-only) array f_ref was shared for
+        self._weight_N: float | None = None
 
     def set_loaded_points(self, loaded: np.ndarray, weight_N: float) -> None:
-        """Share the weight among the points flagged in ``loaded`` (bool per point)."""
-        key = (tuple(loaded.tolist()), weight_N)
-        if key == getattr(self, "_key", None):
+        """Share the weight among the points flagged in ``loaded`` (bool per point; pass
+        ContactSet.loaded_points(), which keeps its read-only array while the contacts do not
+        change: the same array is not shared again)."""
+        if loaded is self._loaded and weight_N == self._weight_N:
             return
-        self._key = key
+        self._loaded, self._weight_N = loaded, weight_N
         self.f_ref[:] = 0.0
         if loaded.any():
             self.f_ref[2::3][loaded] = weight_N / loaded.sum()
