@@ -1,8 +1,10 @@
 """Closed loop, free-floating robot, both command interfaces: standing and pushes."""
 
+import numpy as np
 import pytest
 
 from conftest import run_scenario
+from vsdemo.loop import signed_distance_in_polygon, support_polygon
 
 
 @pytest.mark.parametrize("command", ["torque", "position"])
@@ -25,3 +27,14 @@ def test_push_60N(command, force):
     assert s["qp_failures"] == 0
     # The push moved the robot: the CoM left its start by more than it does standing still.
     assert s["max_com_error_m"] > 0.002
+
+
+def test_support_margin_of_a_known_polygon():
+    """The margin the balance checks use: distance to the nearest edge inside, negative outside."""
+    corners = np.array([[1.0, 0.0], [0.0, 0.0], [1.0, 2.0], [0.0, 2.0], [0.5, 1.0]])  # any order, one inside
+    hull = support_polygon(corners)
+    assert len(hull) == 4
+    assert signed_distance_in_polygon(np.array([0.25, 1.0]), hull) == pytest.approx(0.25)
+    assert signed_distance_in_polygon(np.array([0.5, 1.9]), hull) == pytest.approx(0.1)
+    assert signed_distance_in_polygon(np.array([1.5, 1.0]), hull) == pytest.approx(-0.5)
+    assert support_polygon(corners[:2]) is None  # one foot edge is no polygon

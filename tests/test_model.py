@@ -137,6 +137,32 @@ def test_all_link_poses_match_at_random_configurations(robot, sim):
             assert t_err <= POSE_TOL and r_err <= POSE_TOL, name
 
 
+
+def test_queries_follow_the_physics_state(robot, sim):
+    """Simulation answers each PyBullet query once per physics state: after every step (here the
+    unpowered robot sagging) and every reset, CoM, link poses and foot forces are those of the new
+    state, as raw queries give them."""
+    foot, link = next(iter(sim.foot_link_ids.items()))
+    sim.reset(robot.neutral_half_sitting())
+    coms = []
+    for _ in range(4):
+        sim.step()
+        com, T = sim.com_position(), sim.link_placement(link)
+        coms.append(com)
+        raw = pybullet.getLinkState(sim.body, link, computeForwardKinematics=1, physicsClientId=sim.client)
+        assert se3_error(T, pin.XYZQUATToSE3(np.r_[raw[4], raw[5]])) <= (1e-12, 1e-12)
+        expected = np.zeros(3)
+        for c in pybullet.getContactPoints(bodyA=sim.body, bodyB=sim.ground, physicsClientId=sim.client):
+            if c[3] == link:
+                expected += c[9] * np.array(c[7]) + c[10] * np.array(c[11]) + c[12] * np.array(c[13])
+        np.testing.assert_allclose(sim.foot_forces()[foot], expected, atol=1e-9)
+        assert expected[2] > 10.0  # the foot is loaded: the comparison is not of zeros
+    assert np.linalg.norm(coms[-1] - coms[0]) > 1e-5  # the state did change between the steps
+    q = robot.neutral_half_sitting()
+    sim.reset(q)
+    data = robot.model.createData()
+    assert np.linalg.norm(sim.com_position() - pin.centerOfMass(robot.model, data, q)) <= COM_TOL
+
 BASE_INERTIAL_OFFSET = np.array([0.05, 0.02, -0.03])  # [m], base link frame
 
 

@@ -8,6 +8,7 @@ positions) goes to :class:`BalanceMonitor` for metrics and fall detection only.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -58,24 +59,22 @@ class FallStatus:
 
 class BalanceMonitor:
     """Ground truth of balance, each tick: fall detection, foot slip (horizontal displacement of
-    the sole centres since the start), true CoM and its margin inside the support polygon."""
+    the sole centres since the start), true CoM, the support polygon and the CoM's margin in it."""
 
     def __init__(self, sim: Simulation, cfg: RunConfig):
         self.sim = sim
         self.cfg = cfg
         self.fall = FallStatus()
         self._sole_start = sim.sole_centers()
-        self.com = sim.com_position()
         self.foot_slip_m = 0.0
-        self.support_margin_m = self.support_margin(self.com)
+        self._measure_support()
 
     def update(self, state: SimState) -> None:
         sim = self.sim
         self.foot_slip_m = max(
             float(np.linalg.norm((p - self._sole_start[foot])[:2])) for foot, p in sim.sole_centers().items()
         )
-        self.com = sim.com_position()
-        self.support_margin_m = self.support_margin(self.com)
+        self._measure_support()
         if self.fall.fell:
             return
         z = state.q[2]
@@ -89,21 +88,32 @@ class BalanceMonitor:
         elif sim.non_foot_ground_contact():
             self.fall = FallStatus(True, "a body other than the feet touched the ground", state.t)
 
-    def support_margin(self, com: np.ndarray) -> float:
-        """Signed distance [m] of the CoM's ground projection inside the support polygon."""
-        pts = self.sim.sole_corner_positions_in_contact()
-        if len(pts) < 3:
-            return -np.inf
-        return signed_distance_in_hull(com[:2], pts[:, :2])
+    def _measure_support(self) -> None:
+        """The true CoM, the support polygon (the hull of the sole corners touching the ground,
+        None with fewer than 3) and the signed distance [m] of the CoM's ground projection in it."""
+        self.com = self.sim.com_position()
+        self.support_hull_xy = support_polygon(self.sim.sole_corner_positions_in_contact()[:, :2])
+        self.support_margin_m = (-np.inf if self.support_hull_xy is None
+                                 else signed_distance_in_polygon(self.com[:2], self.support_hull_xy))
 
 
-def signed_distance_in_hull(p: np.ndarray, points: np.ndarray) -> float:
-    """Distance of 2D point p to the boundary of the convex hull of ``points``; negative outside."""
-    hull = cv2.convexHull(points.astype(np.float32), clockwise=False)[:, 0, :].astype(float)
-    edges = np.roll(hull, -1, axis=0) - hull
-    # Counter-clockwise hull (in a y-up frame): the inside is on the left of every edge.
-    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / np.linalg.norm(edges, axis=1)[:, None]
-    return float(-np.max(np.einsum("ij,ij->i", normals, p - hull)))
+def support_polygon(points_xy: np.ndarray) -> np.ndarray | None:
+    """(k, 2) convex hull of 2D points, counter-clockwise (in a y-up frame); None below 3 points."""
+    if len(points_xy) < 3:
+        return None
+    return cv2.convexHull(points_xy.astype(np.float32), clockwise=False)[:, 0, :].astype(float)
+
+
+def signed_distance_in_polygon(p: np.ndarray, polygon: np.ndarray) -> float:
+    """Distance of 2D point p to the boundary of a convex counter-clockwise polygon (the largest
+    of its edge-line distances); negative outside. Plain floats: a polygon has a few edges."""
+    px, py = float(p[0]), float(p[1])
+    corners = polygon.tolist()
+    outside = -math.inf
+    for (x0, y0), (x1, y1) in zip(corners, corners[1:] + corners[:1]):
+        ex, ey = x1 - x0, y1 - y0  # the inside is on the left of every edge; (ey, -ex) points out
+        outside = max(outside, (ey * (px - x0) - ex * (py - y0)) / math.hypot(ex, ey))
+    return -outside
 
 
 def _rotate_z_axis(quat_xyzw: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ Command interfaces (``sim.command``):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +45,7 @@ class Simulation:
         self.dt = cfg.sim.dt_control_s
         self.substeps = cfg.sim.physics_substeps
         self._physics_steps = 0
+        self._queries: dict = {}  # this physics state's PyBullet queries (see _query)
         self.client = pybullet.connect(pybullet.DIRECT)
         p = self._p = _Client(self.client)
         p.setGravity(0, 0, -9.81)
@@ -119,6 +121,7 @@ class Simulation:
             targetPositions=[0.0] * len(self.locked_ids), forces=[5.0] * len(self.locked_ids),
         )
         self._physics_steps = 0
+        self._queries.clear()
 
     @property
     def t(self) -> float:
@@ -126,6 +129,18 @@ class Simulation:
         return self._physics_steps * self.dt / self.substeps
 
     # ------------------------------------------------------------------ sensors
+
+    def _query(self, key, compute):
+        """A PyBullet query of the current physics state, asked once: the sensors, the monitor
+        and the recorder read the same contacts and link frames several times a tick (each
+        forward-kinematics query walks the whole tree). Forgotten at every step and reset."""
+        value = self._queries.get(key)
+        if value is None:
+            value = self._queries[key] = compute()
+        return value
+
+    def _ground_contacts(self) -> tuple:
+        return self._query("contacts", lambda: self._p.getContactPoints(bodyA=self.body, bodyB=self.ground))
 
     def read_state(self) -> SimState:
         p = self._p
@@ -151,22 +166,22 @@ class Simulation:
 
     def foot_forces(self) -> dict[str, np.ndarray]:
         """Total contact force on each foot from the ground, world frame [N] (force sensors)."""
-        forces = {foot: np.zeros(3) for foot in self.foot_link_ids}
-        link_to_foot = {link: foot for foot, link in self.foot_link_ids.items()}
-        for c in self._p.getContactPoints(bodyA=self.body, bodyB=self.ground):
-            foot = link_to_foot.get(c[3])
-            if foot is None:
+        sums = {link: [0.0, 0.0, 0.0] for link in self.foot_link_ids.values()}
+        for c in self._ground_contacts():
+            total = sums.get(c[3])
+            if total is None:
                 continue
-            # Contact normal c[7] points from B (ground) to A (robot); friction directions c[11], c[13].
-            forces[foot] += (
-                c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
-            )
-        return forces
+            # Normal c[7] (from B, the ground, to A, the robot) with force c[9]; friction
+            # directions c[11], c[13] with forces c[10], c[12]. Plain floats: a few contacts.
+            fn, f1, f2, n, d1, d2 = c[9], c[10], c[12], c[7], c[11], c[13]
+            for i in range(3):
+                total[i] += fn * n[i] + f1 * d1[i] + f2 * d2[i]
+        return {foot: np.array(sums[link]) for foot, link in self.foot_link_ids.items()}
 
     # ------------------------------------------------------------------ ground truth (recorder, tests)
 
     def links_touching_ground(self) -> set[int]:
-        return {c[3] for c in self._p.getContactPoints(bodyA=self.body, bodyB=self.ground)}
+        return {c[3] for c in self._ground_contacts()}
 
     def non_foot_ground_contact(self) -> bool:
         return bool(self.links_touching_ground() - set(self.foot_link_ids.values()))
@@ -176,8 +191,11 @@ class Simulation:
         if link_id == -1:
             pos, quat = self._p.getBasePositionAndOrientation(self.body)
             return pin.XYZQUATToSE3(np.concatenate([pos, quat])) * self._T_link_inertial.inverse()
-        state = self._p.getLinkState(self.body, link_id, computeForwardKinematics=1)
-        return pin.XYZQUATToSE3(np.concatenate([state[4], state[5]]))
+
+        def compute():  # a forward-kinematics query
+            state = self._p.getLinkState(self.body, link_id, computeForwardKinematics=1)
+            return pin.XYZQUATToSE3(np.concatenate([state[4], state[5]]))
+        return self._query(("link", link_id), compute).copy()
 
     def sole_centers(self) -> dict[str, np.ndarray]:
         """World position of each sole's bottom-face centre (ground truth: slip metric)."""
@@ -191,14 +209,16 @@ class Simulation:
         for foot, link in self.foot_link_ids.items():
             if link in touching:
                 T = self.link_placement(link)
-                points.extend(T.act(c) for c in self.robot.contacts[foot].corners_in_frame)
-        return np.array(points).reshape(-1, 3)
+                points.append(self.robot.contacts[foot].corners_in_frame @ T.rotation.T + T.translation)
+        return np.concatenate(points) if points else np.zeros((0, 3))
 
     def com_position(self) -> np.ndarray:
         """The simulated robot's true centre of mass [m] (ground truth, for tests/metrics)."""
-        base_com = self._p.getBasePositionAndOrientation(self.body)[0]
-        link_coms = [s[0] for s in self._p.getLinkStates(self.body, self._all_links, computeForwardKinematics=1)]
-        return self._link_masses @ np.array([base_com, *link_coms]) / self._link_masses.sum()
+        def compute():
+            base_com = self._p.getBasePositionAndOrientation(self.body)[0]
+            link_coms = [s[0] for s in self._p.getLinkStates(self.body, self._all_links, computeForwardKinematics=1)]
+            return self._link_masses @ np.array([base_com, *link_coms]) / self._link_masses.sum()
+        return self._query("com", compute).copy()
 
     def total_mass(self) -> float:
         return float(self._link_masses.sum())
@@ -270,6 +290,7 @@ class Simulation:
                     self._external_force = None
             self._p.stepSimulation()
             self._physics_steps += 1
+        self._queries.clear()
 
     def close(self) -> None:
         if pybullet.isConnected(self.client):
@@ -282,10 +303,7 @@ class _Client:
     def __init__(self, client: int):
         self._client = client
 
-    def __getattr__(self, name):
-        fn = getattr(pybullet, name)
-
-        def bound(*args, **kwargs):
-            return fn(*args, physicsClientId=self._client, **kwargs)
-
+    def __getattr__(self, name):  # called once per name: the bound call is kept as an attribute
+        bound = functools.partial(getattr(pybullet, name), physicsClientId=self._client)
+        setattr(self, name, bound)
         return bound

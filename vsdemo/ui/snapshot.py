@@ -7,7 +7,6 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 
 
@@ -205,15 +204,12 @@ def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
 
 
 def fill_balance(loop, s: Snapshot) -> None:
-    from ..loop import signed_distance_in_hull
-
-    sim = loop.sim
-    s.com_m = sim.com_position()
-    corners = sim.sole_corner_positions_in_contact()
-    if len(corners) >= 3:
-        s.support_hull_xy = cv2.convexHull(corners[:, :2].astype(np.float32))[:, 0, :].astype(float)
-        s.balance_margin_m = signed_distance_in_hull(s.com_m[:2], corners[:, :2])
-    s.fell, s.fall_reason = loop.monitor.fall.fell, loop.monitor.fall.reason
+    monitor = loop.monitor  # measured this tick
+    s.com_m = monitor.com.copy()
+    if monitor.support_hull_xy is not None:
+        s.support_hull_xy = monitor.support_hull_xy.copy()
+        s.balance_margin_m = monitor.support_margin_m
+    s.fell, s.fall_reason = monitor.fall.fell, monitor.fall.reason
 
 
 def fill_contacts(loop, s: Snapshot) -> None:
