@@ -210,9 +210,13 @@ class ColorBlobDetector:
         if depth_m is not None:
             self._check_depth(depth_m)
         mask = self.threshold(rgb)
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        if count <= 1:
+        # Components are labelled only inside the box of the in-range pixels (the same components:
+        # none crosses the box), a few hundred pixels instead of the whole image.
+        x0, y0, box_w, box_h = cv2.boundingRect(mask)
+        if box_w == 0:
             return TargetMeasurement.not_detected()
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+            mask[y0 : y0 + box_h, x0 : x0 + box_w], connectivity=8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         label = 1 + int(np.argmax(areas))
         pixel_count = int(stats[label, cv2.CC_STAT_AREA])
@@ -221,6 +225,7 @@ class ColorBlobDetector:
         left, top = int(stats[label, cv2.CC_STAT_LEFT]), int(stats[label, cv2.CC_STAT_TOP])
         w, h = int(stats[label, cv2.CC_STAT_WIDTH]), int(stats[label, cv2.CC_STAT_HEIGHT])
         blob = (labels[top : top + h, left : left + w] == label).astype(np.uint8)
+        left, top = left + x0, top + y0  # image coordinates from here on
         m = cv2.moments(blob, binaryImage=True)
         centroid_u = left + m["m10"] / m["m00"]
         centroid_v = top + m["m01"] / m["m00"]
