@@ -151,8 +151,9 @@ class Simulation:
         R = T_world_base.rotation
         omega_world = np.asarray(ang_world)
         # Velocity of the base link origin from that of the inertial frame origin.
-        v_origin_world = np.asarray(lin_world) + np.cross(
-            omega_world, T_world_base.translation - T_world_inertial.translation
+        # (pin.skew: np.cross costs ~10 µs on 3-vectors)
+        v_origin_world = np.asarray(lin_world) + pin.skew(omega_world) @ (
+            T_world_base.translation - T_world_inertial.translation
         )
         joint_states = p.getJointStates(self.body, self.joint_ids)
         q = np.empty(self.robot.model.nq)
