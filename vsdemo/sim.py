@@ -131,9 +131,10 @@ class Simulation:
     # ------------------------------------------------------------------ sensors
 
     def _query(self, key, compute):
-        """A PyBullet query of the current physics state, asked once: the sensors, the monitor
-        and the recorder read the same contacts and link frames several times a tick (each
-        forward-kinematics query walks the whole tree). Forgotten at every step and reset."""
+        """A PyBullet query of the current physics state, asked once: the force sensors and the
+        balance monitor read the same ground contacts three times a tick and the feet's frames
+        twice (each forward-kinematics query walks the whole tree). Forgotten at every step and
+        reset."""
         value = self._queries.get(key)
         if value is None:
             value = self._queries[key] = compute()
@@ -215,11 +216,9 @@ class Simulation:
 
     def com_position(self) -> np.ndarray:
         """The simulated robot's true centre of mass [m] (ground truth, for tests/metrics)."""
-        def compute():
-            base_com = self._p.getBasePositionAndOrientation(self.body)[0]
-            link_coms = [s[0] for s in self._p.getLinkStates(self.body, self._all_links, computeForwardKinematics=1)]
-            return self._link_masses @ np.array([base_com, *link_coms]) / self._link_masses.sum()
-        return self._query("com", compute).copy()
+        base_com = self._p.getBasePositionAndOrientation(self.body)[0]
+        link_coms = [s[0] for s in self._p.getLinkStates(self.body, self._all_links, computeForwardKinematics=1)]
+        return self._link_masses @ np.array([base_com, *link_coms]) / self._link_masses.sum()
 
     def total_mass(self) -> float:
         return float(self._link_masses.sum())
