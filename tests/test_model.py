@@ -151,7 +151,7 @@ def test_queries_follow_the_physics_state(robot, sim):
         coms.append(com)
         raw = pybullet.getLinkState(sim.body, link, computeForwardKinematics=1, physicsClientId=sim.client)
         t_err, r_err = se3_error(T, pin.XYZQUATToSE3(np.r_[raw[4], raw[5]]))
-        assert t_err <= 1e-12 and r_err <= 1e-12
+        assert t_err <= POSE_TOL and r_err <= POSE_TOL
         expected = np.zeros(3)
         for c in pybullet.getContactPoints(bodyA=sim.body, bodyB=sim.ground, physicsClientId=sim.client):
             if c[3] == link:
