@@ -10,7 +10,7 @@ sim:
   physics_substeps: 1      # physics steps per control period (physics dt = dt_control_s / this)
   command: torque          # torque: QP torques | position: integrated q̈ tracked by joint servos
   ground_friction: 1.0     # Coulomb friction of soles and ground in the simulator
-  solver_iterations: 10    # PyBullet constraint solver iterations per physics step
+  solver_iterations: 30    # PyBullet constraint solver iterations per physics step (10 left a sole rolled 26 mrad)
   fall_base_height_band_m: [0.5, 1.2]  # the robot has fallen when its base leaves this band [m]
   fall_max_tilt_rad: 0.6   # ... or its base tilts more than this from upright [rad]
 

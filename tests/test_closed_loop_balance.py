@@ -25,8 +25,11 @@ def test_push_60N(command, force):
     s = run_scenario("push", command, 4.0, f"push.force_N={force}")
     assert s["complete"] and not s["fell"], s["fall_reason"]
     assert s["qp_failures"] == 0
-    # The push moved the robot: the CoM left its start by more than it does standing still.
-    assert s["max_com_error_m"] > 0.002
+    # The push moved the robot: the CoM left its start by more than it does standing still (the
+    # same run as test_stand_10s). Least in position mode sideways, where the stiff servos and
+    # the wide stance give ~2x the standing error; 15 mm and more in torque mode.
+    standing = run_scenario("stand", command, 10.0)["max_com_error_m"]
+    assert s["max_com_error_m"] > 1.5 * standing
 
 
 def test_support_margin_of_a_known_polygon():

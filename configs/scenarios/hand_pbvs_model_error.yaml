@@ -8,6 +8,7 @@ duration_s: 16.0
 sim:                       # position-controlled, as HRP-4 in the paper: with a torque interface the
   command: position        # 0.5 rad model error would also corrupt the gravity compensation
   physics_substeps: 5      # the joint servos need 1 ms physics
+  solver_iterations: 10    # enough at 1 ms steps (soles flat within 0.6 mrad); 30 cost ~20 % of the RTF
 camera:
   enabled: true
 gaze:
