@@ -137,7 +137,6 @@ def test_all_link_poses_match_at_random_configurations(robot, sim):
             assert t_err <= POSE_TOL and r_err <= POSE_TOL, name
 
 
-
 def test_queries_follow_the_physics_state(robot, sim):
     """Simulation answers each PyBullet query once per physics state: after every step (here the
     unpowered robot sagging) and every reset, CoM, link poses and foot forces are those of the new
@@ -163,6 +162,7 @@ def test_queries_follow_the_physics_state(robot, sim):
     sim.reset(q)
     data = robot.model.createData()
     assert np.linalg.norm(sim.com_position() - pin.centerOfMass(robot.model, data, q)) <= COM_TOL
+
 
 BASE_INERTIAL_OFFSET = np.array([0.05, 0.02, -0.03])  # [m], base link frame
 
