@@ -3,8 +3,6 @@
 Light config: a 160x120 camera (margins stay in pixels, so they are wider in angle). One run per
 setting, shared through conftest.run_scenario."""
 
-import pytest
-
 from conftest import run_scenario
 
 LIGHT = ("camera.width_px=160", "camera.height_px=120")

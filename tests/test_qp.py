@@ -62,7 +62,7 @@ def test_objective_is_the_weighted_least_squares_sum(robot):
     ctrl.update_model(q, v)
     problem = ctrl.build_problem()
     n = ctrl.n_variables
-    H, g, const = np.zeros((n, n)), np.zeros(n), 0.0
+    const = 0.0
     rng = np.random.default_rng(0)
     x = rng.standard_normal(n)
     cost = 0.0
