@@ -60,52 +60,56 @@ def _rot_to_wxyz(R: np.ndarray) -> np.ndarray:
 
 class _FastViserUrdf:
     """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 44 of 63),
-    quaternions computed for all of them at once, and a frame is sent only when it moved.
+    their rotations computed for all at once, and a frame is sent only when it moved.
 
-    ViserUrdf.update_cfg sets every frame (fixed joints included) one by one: ~11 ms per call
-    for JVRC-1, of which ~7 ms are viser's setters and ~4 ms per-frame rotation conversions.
+    A revolute joint's frame in its parent is its fixed origin turned by the angle about its
+    axis: the position never changes, the quaternion is q_origin ⊗ (cos(θ/2), sin(θ/2) axis),
+    with θ = multiplier · cfg[source] + offset (the source is the joint itself, or the joint it
+    mimics). ViserUrdf.update_cfg instead walks yourdfpy's scene graph and sets every frame one
+    by one (~11 ms per call for JVRC-1); through yourdfpy's forward kinematics, as this class did
+    before, it was ~10 ms in the UI's streaming (5 of them the kinematics) with a browser attached.
     """
 
-    POSITION_TOL_M = 1e-5
     ANGLE_TOL_RAD = 1e-4
 
     def __init__(self, server, urdf, root_node_name: str):
         from viser.extras import ViserUrdf
 
         self.viser_urdf = ViserUrdf(server, urdf, root_node_name=root_node_name)
-        self.urdf = urdf
-        self._moving = [
-            (joint, frame)
-            for joint, frame in zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
-            if joint.type != "fixed"
-        ]
-        self._pos = None
-        self._quat = None
+        moving = [(joint, frame) for joint, frame in zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
+                  if joint.type != "fixed"]
+        if any(joint.type not in ("revolute", "continuous") for joint, _ in moving):
+            raise ValueError("the UI's robot view handles revolute joints only")
+        names = list(urdf.actuated_joint_names)
+        self._frames = [frame for _, frame in moving]
+        self._source = np.array([names.index(j.mimic.joint if j.mimic else j.name) for j, _ in moving])
+        self._multiplier = np.array([j.mimic.multiplier if j.mimic else 1.0 for j, _ in moving])
+        self._offset = np.array([j.mimic.offset if j.mimic else 0.0 for j, _ in moving])
+        self._axis = np.array([j.axis / np.linalg.norm(j.axis) for j, _ in moving])
+        self._origin_wxyz = np.array([_rot_to_wxyz(j.origin[:3, :3]) for j, _ in moving])
+        self._quat = None  # the quaternions last sent (ViserUrdf placed the frames' origins)
+
+    def frame_quaternions(self, cfg: np.ndarray) -> np.ndarray:
+        """(k, 4) wxyz of each movable joint's frame in its parent, for yourdfpy's actuated cfg."""
+        half = 0.5 * (self._multiplier * cfg[self._source] + self._offset)
+        w2, v2 = np.cos(half), self._axis * np.sin(half)[:, None]
+        w1, v1 = self._origin_wxyz[:, 0], self._origin_wxyz[:, 1:]
+        return np.c_[w1 * w2 - np.einsum("ij,ij->i", v1, v2),
+                     w1[:, None] * v2 + w2[:, None] * v1 + np.cross(v1, v2)]
 
     def update_cfg(self, cfg: np.ndarray) -> int:
         """Set the joint angles (yourdfpy's actuated order); returns how many frames were sent."""
-        from scipy.spatial.transform import Rotation
-
-        urdf = self.urdf
-        urdf.update_cfg(cfg)
-        T = np.stack([urdf.get_transform(joint.child, joint.parent) for joint, _ in self._moving])
-        pos = T[:, :3, 3]
-        xyzw = Rotation.from_matrix(T[:, :3, :3]).as_quat()
-        wxyz = np.c_[xyzw[:, 3], xyzw[:, :3]]
-        if self._pos is None:
-            changed = np.ones(len(pos), dtype=bool)
+        wxyz = self.frame_quaternions(cfg)
+        if self._quat is None:
+            changed = np.ones(len(wxyz), dtype=bool)
         else:
-            dot = np.abs(np.einsum("ij,ij->i", wxyz, self._quat))
-            changed = (np.abs(pos - self._pos).max(axis=1) > self.POSITION_TOL_M) | (
-                dot < math.cos(self.ANGLE_TOL_RAD / 2))
+            changed = np.abs(np.einsum("ij,ij->i", wxyz, self._quat)) < math.cos(self.ANGLE_TOL_RAD / 2)
         for i in np.flatnonzero(changed):
-            frame = self._moving[i][1]
-            frame.wxyz = wxyz[i]
-            frame.position = pos[i]
-        if self._pos is None:
-            self._pos, self._quat = pos, wxyz
+            self._frames[i].wxyz = wxyz[i]
+        if self._quat is None:
+            self._quat = wxyz
         else:
-            self._pos[changed], self._quat[changed] = pos[changed], wxyz[changed]
+            self._quat[changed] = wxyz[changed]
         return int(changed.sum())
 
 
