@@ -76,8 +76,8 @@ class _FastViserUrdf:
         from viser.extras import ViserUrdf
 
         self.viser_urdf = ViserUrdf(server, urdf, root_node_name=root_node_name)
-        moving = [(joint, frame) for joint, frame in zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
-                  if joint.type != "fixed"]
+        pairs = zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
+        moving = [(joint, frame) for joint, frame in pairs if joint.type != "fixed"]
         if any(joint.type not in ("revolute", "continuous") for joint, _ in moving):
             raise ValueError("the UI's robot view handles revolute joints only")
         names = list(urdf.actuated_joint_names)
