@@ -22,6 +22,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -117,6 +118,30 @@ def sim_time(page) -> float:
 
 def click_button(page, text: str) -> None:
     page.get_by_role("button", name=re.compile(rf"^{re.escape(text)}$")).click()
+
+
+class PeakGazeError:
+    """The largest ‖gaze error‖ (px) among the loop's snapshots while the block runs, each one
+    read in a thread (snapshots come at 40 Hz), whatever the test's thread is waiting on."""
+
+    def __init__(self, ui):
+        self.ui, self.px = ui, 0.0
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+
+    def _sample(self):
+        while not self._done.wait(0.005):
+            s = self.ui.snapshot()
+            if s is not None and s.gaze_error_px is not None:
+                self.px = max(self.px, math.hypot(*s.gaze_error_px))
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join()
 
 
 def canvas_box(page) -> dict:
@@ -257,31 +282,26 @@ def test_ui_in_a_real_browser(browser_ui):
     scale = 0.3  # the gizmo's scale (vsdemo/ui/viser_app.py: add_transform_controls)
     centre, tip = project(cam, box, [target_before, target_before + [0, 0, 0.85 * scale]])
     direction = (tip - centre) / np.linalg.norm(tip - centre)
-    page.mouse.move(*tip)
-    page.mouse.down()
-    for step_px in (6, 80):  # start the drag, then one jump: the paper's marker step
-        page.mouse.move(*(tip + direction * step_px))
-    page.mouse.up()
-    t_drag = ui.snapshot().t
-    log("dragged")
-    moved = poll(lambda: ui.snapshot().target_m[2] - target_before[2] > 0.05 and ui.snapshot().target_m,
-                 20, "the target to move up in the simulation")
-    assert np.linalg.norm(moved[:2] - target_before[:2]) < 0.02  # along z only
-    assert ui.snapshot().script_playing is False
+    # The error's peak is sampled from before the drag: a busy browser may take longer to
+    # answer the mouse events than the gaze takes to converge.
+    with PeakGazeError(ui) as peak:
+        page.mouse.move(*tip)
+        page.mouse.down()
+        for step_px in (6, 80):  # start the drag, then one jump: the paper's marker step
+            page.mouse.move(*(tip + direction * step_px))
+        page.mouse.up()
+        log("dragged")
+        moved = poll(lambda: ui.snapshot().target_m[2] - target_before[2] > 0.05 and ui.snapshot().target_m,
+                     20, "the target to move up in the simulation")
+        t_moved = ui.snapshot().t
+        assert np.linalg.norm(moved[:2] - target_before[:2]) < 0.02  # along z only
+        assert ui.snapshot().script_playing is False
 
-    log(f"target moved to {moved}")
-    # The gaze error jumps (the controller sees the target off-centre), then converges.
-    peak = 0.0
-
-    def converged():
-        nonlocal peak
-        s = ui.snapshot()
-        if s.gaze_error_px is not None:
-            peak = max(peak, math.hypot(*s.gaze_error_px))
-        return peak > 8.0 and s.gaze_state == "converged" and s.t > t_drag + 0.5
-
-    poll(converged, 60, "the gaze error to jump and converge", interval_s=0.02,
-         detail=lambda: f"peak {peak:.1f} px, {describe(ui.snapshot())}")
+        log(f"target moved to {moved}")
+        # The gaze error jumps (the controller sees the target off-centre), then converges.
+        poll(lambda: peak.px > 8.0 and (s := ui.snapshot()).gaze_state == "converged" and s.t > t_moved + 0.5,
+             60, "the gaze error to jump and converge", detail=lambda: f"peak {peak.px:.1f} px, "
+             f"{describe(ui.snapshot())}")
     poll(lambda: re.search(r"gaze\s+converged", page_text(page)), 20, "'converged' on the page")
     error_px = status_value(page, "gaze error")
     # "converged" is ‖e‖∞ below converged_below (normalized); the page shows ‖e‖₂ in pixels.
@@ -289,7 +309,7 @@ def test_ui_in_a_real_browser(browser_ui):
     converged_px = math.sqrt(2) * ui.cfg.gaze.converged_below * max(cam_model.fx, cam_model.fy)
     assert error_px is not None and error_px < converged_px, page_text(page)
 
-    log(f"gaze converged after a {peak:.1f} px peak")
+    log(f"gaze converged after a {peak.px:.1f} px peak")
     # --- the camera panel shows the new view (the head turned up).
     image_after = poll(lambda: (im := camera_panel_image(page)).shape == image_before.shape
                        and np.abs(im - image_before).mean() > 3.0 and im, 20, "the camera panel to change")
