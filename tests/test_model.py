@@ -19,8 +19,8 @@ import pinocchio as pin
 import pybullet
 import pytest
 
-from vsdemo.config import load_run_config
-from vsdemo.robot import load_robot
+from vsdemo.config import ConfigError, load_run_config
+from vsdemo.robot import load_robot, process_urdf_text, source_urdf
 from vsdemo.sim import Simulation
 
 SEED = 7
@@ -261,11 +261,45 @@ def test_joint_ordering_pybullet_to_pinocchio(robot, sim):
         assert np.max(np.abs(sim.read_state().q - expected)) <= READ_TOL, joint
 
 
-def test_locked_joints_are_at_zero(robot, sim):
-    sim.reset(robot.neutral_half_sitting())
-    angles = [s[0] for s in pybullet.getJointStates(sim.body, sim.locked_ids, physicsClientId=sim.client)]
-    assert len(angles) == len(robot.cfg.locked_joints) and np.all(np.array(angles) == 0.0)
-    assert not set(robot.cfg.locked_joints) & set(robot.joint_names)
+def test_locked_joints_are_fixed_and_the_model_is_the_reduced_one(robot, sim):
+    """The processed URDF fixes the locked joints (fingers, at 0) for both tools: PyBullet has
+    them as fixed joints, and pinocchio's model is the one buildReducedModel gives from the
+    URDF with those joints movable (same joints, frames, masses, M(q), h(q, v))."""
+    locked = robot.cfg.locked_joints
+    types = {pybullet.getJointInfo(sim.body, sim.joint_index[j], physicsClientId=sim.client)[2] for j in locked}
+    assert types == {pybullet.JOINT_FIXED}
+    assert not set(locked) & set(robot.joint_names)
+
+    source, package_root = source_urdf(robot.cfg)
+    movable = process_urdf_text(source.read_text(), dataclasses.replace(robot.cfg, locked_joints=[]), package_root)
+    full = pin.buildModelFromXML(movable, pin.JointModelFreeFlyer())
+    assert all(full.existJointName(j) for j in locked)
+    reduced = pin.buildReducedModel(full, [full.getJointId(j) for j in locked], pin.neutral(full))
+    model = robot.model
+    assert list(model.names) == list(reduced.names)
+    assert sorted(f.name for f in model.frames) == sorted(f.name for f in reduced.frames)
+    d, d_ref = model.createData(), reduced.createData()
+    rng = np.random.default_rng(SEED)
+    for _ in range(3):
+        q, v = pin.randomConfiguration(model), rng.normal(size=model.nv)
+        pin.computeAllTerms(model, d, q, v)
+        pin.computeAllTerms(reduced, d_ref, q, v)
+        np.testing.assert_allclose(d.M, d_ref.M, atol=1e-12)
+        np.testing.assert_allclose(d.nle, d_ref.nle, atol=1e-12)
+        pin.updateFramePlacements(model, d)
+        pin.updateFramePlacements(reduced, d_ref)
+        for frame in reduced.frames:
+            np.testing.assert_allclose(d.oMf[model.getFrameId(frame.name)].homogeneous,
+                                       d_ref.oMf[reduced.getFrameId(frame.name)].homogeneous, atol=1e-12)
+
+
+def test_locking_an_unknown_joint_or_a_mimicked_one_is_a_config_error(robot):
+    source, package_root = source_urdf(robot.cfg)
+    text = source.read_text()
+    with pytest.raises(ConfigError, match="unknown joint 'NO_SUCH_JOINT'"):
+        process_urdf_text(text, dataclasses.replace(robot.cfg, locked_joints=["NO_SUCH_JOINT"]), package_root)
+    with pytest.raises(ConfigError, match="mimics the locked 'R_UTHUMB'"):
+        process_urdf_text(text, dataclasses.replace(robot.cfg, locked_joints=["R_UTHUMB"]), package_root)
 
 
 # ----------------------------------------------------------------------------- velocities

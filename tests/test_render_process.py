@@ -72,7 +72,7 @@ def _assert_same_measurement(a, b):
 
 def _set_configuration(loop, seed):
     """A random configuration (joints within limits, base shifted and yawed), arms forward so
-    the right hand, its marker dots and the fingers (not at 0) enter the head camera's view."""
+    the right hand and its marker dots enter the head camera's view."""
     rng = np.random.default_rng(seed)
     robot, sim = loop.robot, loop.sim
     q = loop.q0.copy()
@@ -85,8 +85,6 @@ def _set_configuration(loop, seed):
     yaw = rng.uniform(-0.4, 0.4)
     q[3:7] = [0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
     sim.reset(q)
-    for jid in sim.locked_ids:  # the fingers' servos let them move a little in the simulation
-        pybullet.resetJointState(sim.body, jid, float(rng.uniform(-0.3, 0.3)), physicsClientId=sim.client)
     sim.move_target(np.array([1.0, -0.2, 0.9]) + rng.uniform(-0.3, 0.3, 3))
 
 

@@ -2,23 +2,30 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import viser
 import yourdfpy
 from scipy.spatial.transform import Rotation
 
-from vsdemo.robot import load_robot
+from vsdemo.robot import load_robot, process_urdf_text, source_urdf
 from vsdemo.ui.served import free_port
 from vsdemo.ui.viser_app import _FastViserUrdf, _rot_to_wxyz
 
 
 @pytest.fixture(scope="module")
-def view():
-    """JVRC-1's URDF with every joint origin also turned at random: its own origins are nearly all
+def view(tmp_path_factory):
+    """JVRC-1's URDF with its fingers movable (their mimic joints exercise that path; the app
+    locks them) and every joint origin also turned at random: its own origins are nearly all
     unrotated, which would leave the order of the quaternion product untested."""
+    cfg = load_robot("jvrc1").cfg
+    source, package_root = source_urdf(cfg)
+    path = tmp_path_factory.mktemp("urdf") / "movable_fingers.urdf"
+    path.write_text(process_urdf_text(source.read_text(), dataclasses.replace(cfg, locked_joints=[]), package_root))
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    urdf = yourdfpy.URDF.load(str(load_robot("jvrc1").urdf_path), build_scene_graph=True, load_meshes=False)
+    urdf = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
     rng = np.random.default_rng(1)
     for joint in urdf.robot.joints:
         turn = np.eye(4)

@@ -13,9 +13,9 @@ links), on a world built in the same order, so its
 images are bitwise IDENTICAL to the in-process render for the same state, RGB, depth and
 segmentation (same body uids) alike; tests/test_render_process.py checks it. That needs the
 exact state: the base pose of ``getBasePositionAndOrientation`` (PyBullet's inertial frame, NOT
-the URDF link frame: converting would round) and the angles of every movable joint, the locked
-fingers included (their stiff servos let them move by up to ~1e-3 rad in the simulation):
-:func:`read_render_state` reads exactly that. Fixed links (cameras, marker dots) follow.
+the URDF link frame: converting would round) and the angles of every movable joint:
+:func:`read_render_state` reads exactly that. Fixed links (cameras, marker dots, the locked
+fingers) follow.
 
 Protocol (lock-step, deterministic): ``submit(k, ...)`` returns at once (~0.1 ms); the child
 renders frames in submission order; ``result(k)`` returns frame k, waiting if it is not done.
@@ -221,7 +221,7 @@ def scene_from_closed_loop(loop) -> SceneDescription:
 
 def render_joint_names(client_id: int, body: int) -> list[str]:
     """Every movable (non-fixed) joint of a body, in PyBullet's index order: the joints to
-    mirror for an exact image (locked fingers included)."""
+    mirror for an exact image."""
     out = []
     for j in range(pybullet.getNumJoints(body, physicsClientId=client_id)):
         info = pybullet.getJointInfo(body, j, physicsClientId=client_id)

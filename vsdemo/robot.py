@@ -5,9 +5,10 @@ Processing (done once, cached by content hash):
 - every link without an ``<inertial>`` (or with zero mass) gets a tiny one (1e-4 kg, 1e-8 kg m^2)
   at its origin: PyBullet would give such links 1 kg (JVRC-1: 77.4 kg instead of 62.4 kg), and a
   zero-mass root would become a fixed base; the tiny inertial keeps both tools on the same masses;
-- the feet's collision meshes become box soles (``sole`` in the robot config).
-
-The controller's model is the pinocchio free-flyer model reduced by the locked joints (fingers).
+- the feet's collision meshes become box soles (``sole`` in the robot config);
+- the locked joints (fingers, at angle 0) become fixed joints, for both tools: pinocchio's model
+  is then the one ``buildReducedModel`` would give, and PyBullet has no finger servos to solve
+  (stiff servos held them before: the same rigid fingers, at ~1.6-2x the cost of a physics step).
 """
 
 from __future__ import annotations
@@ -49,6 +50,16 @@ def process_urdf_text(text: str, cfg: RobotConfig, package_root: Path) -> str:
     """The processed URDF (see module docstring) as a string."""
     text = text.replace("package://", str(package_root) + os.sep)
     root = ET.fromstring(text)
+    joints = {joint.get("name"): joint for joint in root.iter("joint")}
+    for name in cfg.locked_joints:
+        if name not in joints:
+            raise ConfigError(f"robots/{cfg.name}.locked_joints: unknown joint {name!r}")
+        _lock(joints[name])
+    for name, joint in joints.items():
+        mimic = joint.find("mimic")
+        if mimic is not None and mimic.get("joint") in cfg.locked_joints:
+            raise ConfigError(f"robots/{cfg.name}.locked_joints: {name!r} mimics the locked "
+                              f"{mimic.get('joint')!r}: lock it too")
     for link in root.iter("link"):
         inertial = link.find("inertial")
         mass = inertial.find("mass") if inertial is not None else None
@@ -73,6 +84,14 @@ def process_urdf_text(text: str, cfg: RobotConfig, package_root: Path) -> str:
     for sensor in root.findall("sensor"):
         root.remove(sensor)
     return ET.tostring(root, encoding="unicode")
+
+
+def _lock(joint: ET.Element) -> None:
+    """Make a movable joint fixed at angle 0: its origin is then the child's placement."""
+    joint.set("type", "fixed")
+    for tag in ("axis", "limit", "mimic", "dynamics", "safety_controller"):
+        for element in joint.findall(tag):
+            joint.remove(element)
 
 
 def _tiny_inertial() -> ET.Element:
@@ -210,19 +229,14 @@ class Robot:
         return q
 
 
-def build_full_model(urdf_path: Path) -> pin.Model:
+def build_model(urdf_path: Path) -> pin.Model:
     return pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
 
 
 def load_robot(name: str) -> Robot:
     cfg = load_robot_config(name)
     urdf_path = processed_urdf_path(cfg)
-    full = build_full_model(urdf_path)
-    for joint in cfg.locked_joints:
-        if not full.existJointName(joint):
-            raise ConfigError(f"robots/{name}.locked_joints: unknown joint {joint!r}")
-    locked_ids = [full.getJointId(j) for j in cfg.locked_joints]
-    model = pin.buildReducedModel(full, locked_ids, pin.neutral(full))
+    model = build_model(urdf_path)  # the locked joints are fixed in the processed URDF
 
     joint_names = [model.names[j] for j in range(2, model.njoints)]  # 0 universe, 1 root
     q_lower = model.lowerPositionLimit[7:].copy()

@@ -67,7 +67,6 @@ class Simulation:
             self.joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
         self.joint_ids = [self.joint_index[name] for name in robot.joint_names]
-        self.locked_ids = [self.joint_index[name] for name in robot.cfg.locked_joints]
         self.foot_link_ids = {foot: self.link_index[c.frame] for foot, c in robot.contacts.items()}
         self.torso_link_id = self.link_index[robot.cfg.torso_link]
         for link in self.foot_link_ids.values():
@@ -107,19 +106,12 @@ class Simulation:
         p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
         for jid, angle in zip(self.joint_ids, q0[7:]):
             p.resetJointState(self.body, jid, float(angle), 0.0)
-        for jid in self.locked_ids:
-            p.resetJointState(self.body, jid, 0.0, 0.0)
         n = len(self.joint_ids)
         if self.cfg.sim.command == "torque":
             # The default velocity motors must be off or they fight the torques.
             p.setJointMotorControlArray(
                 self.body, self.joint_ids, pybullet.VELOCITY_CONTROL, forces=[0.0] * n
             )
-        # Locked joints (fingers) are held by stiff servos in both modes: rigid in the model.
-        p.setJointMotorControlArray(
-            self.body, self.locked_ids, pybullet.POSITION_CONTROL,
-            targetPositions=[0.0] * len(self.locked_ids), forces=[5.0] * len(self.locked_ids),
-        )
         self._physics_steps = 0
         self._queries.clear()
 

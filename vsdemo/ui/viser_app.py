@@ -59,7 +59,7 @@ def _rot_to_wxyz(R: np.ndarray) -> np.ndarray:
 
 
 class _FastViserUrdf:
-    """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 44 of 63),
+    """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 32 of 63),
     their rotations computed for all at once, and a frame is sent only when it moved.
 
     A revolute joint's frame in its parent is its fixed origin turned by the angle about its
