@@ -13,7 +13,8 @@ import pytest
 
 from vsdemo.camera import PinholeCamera
 from vsdemo.render import SceneRenderer, render_camera
-from vsdemo.vision import TARGET_HSV_HIGH, TARGET_HSV_LOW, TARGET_RGBA, ColorBlobDetector
+from vsdemo.vision import (TARGET_HSV_HIGH, TARGET_HSV_LOW, TARGET_RGBA, ColorBlobDetector, _alpha_from_area,
+                           _ellipse_area, _ellipse_area_dalpha)
 
 RADIUS_M = 0.05
 NEAR_M, FAR_M = 0.05, 10.0
@@ -285,6 +286,20 @@ def test_target_hidden_behind_box_not_detected(world, camera):
     assert not m.detected
     u, v = camera.project(P_camera)
     assert image.segmentation[int(round(v)), int(round(u))] == world["box"]
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.3, 0.7])
+def test_silhouette_area_derivative_and_inverse(theta):
+    """The Newton step's slope d(area)/d(alpha) against central differences, and the inverse
+    (area -> alpha) back to the alpha it came from, from near-zero to near-grazing spheres."""
+    for alpha in np.linspace(1e-3, 0.5 * math.pi - theta - 1e-2, 25):
+        h = 1e-6
+        fd = (_ellipse_area(alpha + h, theta) - _ellipse_area(alpha - h, theta)) / (2 * h)
+        assert _ellipse_area_dalpha(alpha, theta) == pytest.approx(fd, rel=1e-6)
+        area = _ellipse_area(alpha, theta)
+        assert _alpha_from_area(area, theta) == pytest.approx(alpha, abs=1e-12)
+        for guess in (1e-9, alpha * 1.5, 0.5 * math.pi):  # any start, even outside the bracket
+            assert _alpha_from_area(area, theta, guess) == pytest.approx(alpha, abs=1e-12)
 
 
 def test_hue_range_wraps_through_zero(camera):

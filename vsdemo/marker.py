@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .camera import PinholeCamera
 from .config import MarkerConfig
-from .vision import MARKER_HSV_RANGES, ColorBlobDetector
+from .vision import MARKER_HSV_RANGES, ColorBlobDetector, to_hsv
 
 
 @dataclass
@@ -42,11 +42,13 @@ class MarkerPoseEstimator:
         self._no_distortion = np.zeros(5)
 
     def estimate(self, rgb: np.ndarray, depth_m: np.ndarray | None = None,
-                 noise_px: np.ndarray | None = None) -> MarkerPose:
-        """Detect every dot, then solve PnP. ``noise_px`` (n, 2) is added to the dot centres."""
+                 noise_px: np.ndarray | None = None, hsv: np.ndarray | None = None) -> MarkerPose:
+        """Detect every dot, then solve PnP. ``noise_px`` (n, 2) is added to the dot centres;
+        ``hsv``: ``to_hsv(rgb)`` if the caller has it (one conversion for every dot's colour)."""
         dots = np.full((len(self.detectors), 2), np.nan)
+        hsv = to_hsv(rgb) if hsv is None else hsv
         for i, detector in enumerate(self.detectors):
-            m = detector.detect(rgb, depth_m)
+            m = detector.detect(rgb, depth_m, hsv)
             if m.detected and not m.touches_border:
                 dots[i] = (m.u_px, m.v_px)
         if noise_px is not None:

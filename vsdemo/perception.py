@@ -22,7 +22,7 @@ from .camera import PinholeCamera
 from .features import point_feature_rates
 from .marker import MarkerPose, MarkerPoseEstimator
 from .render import CameraImage
-from .vision import ColorBlobDetector, TargetMeasurement
+from .vision import ColorBlobDetector, TargetMeasurement, to_hsv
 
 
 @dataclass
@@ -145,8 +145,9 @@ class Perception:
         """A new frame: detect every sphere and the marker (with seeded pixel noise)."""
         self.frames += 1
         self.last_image = image
+        hsv = to_hsv(image.rgb)  # one conversion for every colour looked for
         for name, detector in self.detectors.items():
-            m = detector.detect(image.rgb, image.depth_m)
+            m = detector.detect(image.rgb, image.depth_m, hsv)
             if m.detected and self.noise_std_px > 0:
                 du, dv = self.rng.normal(0.0, self.noise_std_px, size=2)
                 m.u_px += du
@@ -158,7 +159,7 @@ class Perception:
             self.measurements[name] = m
         if self.marker is not None:
             noise = self.rng.normal(0.0, self.noise_std_px, size=(len(self.marker.detectors), 2))
-            pose = self.marker.estimate(image.rgb, noise_px=noise if self.noise_std_px > 0 else None)
+            pose = self.marker.estimate(image.rgb, noise_px=noise if self.noise_std_px > 0 else None, hsv=hsv)
             if not pose.detected:
                 self.marker_lost_frames += 1
             self.link_pose.correct(pose, T_world_camera_model, T_world_link_model)

@@ -115,16 +115,37 @@ def _ellipse_area(alpha: float, theta: float) -> float:
     return math.pi * ca * sa * sa / denom**1.5
 
 
-def _alpha_from_area(area_n: float, theta: float) -> float:
-    """Invert _ellipse_area in alpha (increasing in alpha on (0, pi/2 - theta)) by bisection."""
+def _ellipse_area_dalpha(alpha: float, theta: float) -> float:
+    """d(_ellipse_area)/d(alpha): pi sin(a) [(2c² - s²)(c² - st²) + 3c²s²] / (c² - st²)^(5/2)."""
+    ca, sa, st = math.cos(alpha), math.sin(alpha), math.sin(theta)
+    c2, s2, denom = ca * ca, sa * sa, ca * ca - st * st
+    if denom <= 0.0:
+        return math.inf
+    return math.pi * sa * ((2.0 * c2 - s2) * denom + 3.0 * c2 * s2) / denom**2.5
+
+
+def _alpha_from_area(area_n: float, theta: float, alpha0: float | None = None) -> float:
+    """Invert _ellipse_area in alpha (increasing in alpha on (0, pi/2 - theta)): Newton steps
+    from alpha0 (default: the small-sphere guess A ~ pi a² / cos³(theta)), kept inside a
+    bisection bracket; ~4 steps to 1e-15 rad where 60 bisections took ~6x as long."""
     lo, hi = 0.0, 0.5 * math.pi - theta
+    alpha = math.sqrt(area_n * math.cos(theta) ** 3 / math.pi) if alpha0 is None else alpha0
+    if not lo < alpha < hi:
+        alpha = 0.5 * (lo + hi)
     for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if _ellipse_area(mid, theta) < area_n:
-            lo = mid
+        f = _ellipse_area(alpha, theta) - area_n
+        if f < 0.0:
+            lo = alpha
         else:
-            hi = mid
-    return 0.5 * (lo + hi)
+            hi = alpha
+        slope = _ellipse_area_dalpha(alpha, theta)
+        nxt = alpha - f / slope if 0.0 < slope < math.inf else math.nan
+        if not lo <= nxt <= hi:  # Newton left the bracket (or had no finite slope): bisect
+            nxt = 0.5 * (lo + hi)
+        if abs(nxt - alpha) <= 1e-15 or hi - lo <= 1e-15:
+            return nxt
+        alpha = nxt
+    return alpha
 
 
 def _theta_from_ellipse_centre(rho0: float, alpha: float) -> float:
@@ -139,6 +160,11 @@ def _theta_from_ellipse_centre(rho0: float, alpha: float) -> float:
     ca2 = 1.0 - sa2
     t = (-1.0 + math.sqrt(1.0 + 4.0 * rho0 * rho0 * sa2 * ca2)) / (2.0 * rho0 * sa2)
     return math.atan(t)
+
+
+def to_hsv(rgb: np.ndarray) -> np.ndarray:
+    """OpenCV's HSV (H in [0, 179]) of an RGB image: what the detectors threshold."""
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
 
 
 def _check_hsv(name: str, value) -> tuple[int, int, int]:
@@ -193,10 +219,12 @@ class ColorBlobDetector:
         self.front_radius_m = self.target_radius_m * front_factor
 
     # --- steps ------------------------------------------------------------------------------
-    def threshold(self, rgb: np.ndarray) -> np.ndarray:
-        """(H, W) uint8 mask, 255 where the colour is in the HSV range."""
+    def threshold(self, rgb: np.ndarray, hsv: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) uint8 mask, 255 where the colour is in the HSV range. ``hsv``: the image
+        already converted by :func:`to_hsv` (detectors of several colours share one)."""
         self._check_rgb(rgb)
-        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        if hsv is None:
+            hsv = to_hsv(rgb)
         (h0, s0, v0), (h1, s1, v1) = self.hsv_low, self.hsv_high
         if h0 <= h1:
             return cv2.inRange(hsv, (h0, s0, v0), (h1, s1, v1))
@@ -204,12 +232,14 @@ class ColorBlobDetector:
             cv2.inRange(hsv, (h0, s0, v0), (179, s1, v1)), cv2.inRange(hsv, (0, s0, v0), (h1, s1, v1))
         )
 
-    def detect(self, rgb: np.ndarray, depth_m: np.ndarray | None = None) -> TargetMeasurement:
-        """rgb: (H, W, 3) uint8 RGB image of this camera; depth_m: optional (H, W) metric Z [m]."""
+    def detect(self, rgb: np.ndarray, depth_m: np.ndarray | None = None,
+               hsv: np.ndarray | None = None) -> TargetMeasurement:
+        """rgb: (H, W, 3) uint8 RGB image of this camera; depth_m: optional (H, W) metric Z [m];
+        hsv: optional, ``to_hsv(rgb)`` if the caller has it."""
         self._check_rgb(rgb)
         if depth_m is not None:
             self._check_depth(depth_m)
-        mask = self.threshold(rgb)
+        mask = self.threshold(rgb, hsv)
         # Components are labelled only inside the box of the in-range pixels (the same components:
         # none crosses the box), a few hundred pixels instead of the whole image.
         x0, y0, box_w, box_h = cv2.boundingRect(mask)
@@ -238,9 +268,9 @@ class ColorBlobDetector:
 
         # Size: solve area and ellipse-centre equations for (alpha, theta); converges in a few
         # rounds since the centre correction is second order in alpha.
-        theta = math.atan(rho0)
+        theta, alpha = math.atan(rho0), None
         for _ in range(4):
-            alpha = _alpha_from_area(area_n, theta)
+            alpha = _alpha_from_area(area_n, theta, alpha)
             theta = _theta_from_ellipse_centre(rho0, alpha)
         D_size = self.silhouette_radius_m / math.sin(alpha)
         Z_size = D_size * math.cos(theta)
