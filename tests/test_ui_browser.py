@@ -335,10 +335,18 @@ def test_ui_in_a_real_browser(browser_ui):
 
     # --- a constraint checkbox switches the constraint in the loop (live: no rebuild).
     build = ui.snapshot().build
-    page.get_by_label("Self-collision").click()
-    poll(lambda: ui.snapshot().toggles.get("self_collision") is False, 20, "self-collision off in the loop")
-    page.get_by_label("Self-collision").click()
-    poll(lambda: ui.snapshot().toggles.get("self_collision") is True, 20, "self-collision on again")
+    box = page.get_by_label("Self-collision")
+
+    def toggle_state():
+        return (f"page checked={box.is_checked()} disabled={box.is_disabled()}, server value="
+                f"{app.toggles['self_collision'].value}, loop {ui.snapshot().toggles}")
+
+    box.click()
+    poll(lambda: ui.snapshot().toggles.get("self_collision") is False, 20, "self-collision off in the loop",
+         detail=toggle_state)
+    box.click()
+    poll(lambda: ui.snapshot().toggles.get("self_collision") is True, 20, "self-collision on again",
+         detail=toggle_state)
     assert ui.snapshot().build == build
     log("constraint toggle checked")
 

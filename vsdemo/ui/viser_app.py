@@ -24,6 +24,7 @@ from .snapshot import Snapshot
 SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view (each update: a render in every browser)
 IMAGE_HZ = 12.0           # camera panel
 STATUS_HZ = 5.0           # status text and the gaze error plot
+TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop to apply it
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
 CAST_SHADOWS = True       # the browser's shadow maps (extra render passes per frame)
@@ -275,9 +276,14 @@ class App:
         self._recording = False
         with gui.add_folder("Tasks and constraints"):
             self.toggles = {}
+            self._toggles_sent: dict[str, tuple[bool, float]] = {}  # name -> (value, time.monotonic())
             for name in TOGGLES:
                 box = gui.add_checkbox(TOGGLE_LABELS[name], initial_value=False, disabled=True)
-                box.on_update(lambda event, name=name: self._on_toggle(name, event))
+
+                async def on_toggle(event, name=name) -> None:
+                    self._on_toggle(name, event)
+
+                box.on_update(on_toggle)
                 self.toggles[name] = box
             self._show_toggles(config_toggles(cfg))
             self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
@@ -336,15 +342,26 @@ class App:
         self.commands.set("hand_goal", (*self.hand_gizmo.position, *self.hand_gizmo.wxyz))
 
     def _on_toggle(self, name: str, event) -> None:
+        """Runs on viser's event loop as the client's message arrives (an async callback): the
+        box's value is the one the client sent. A callback in viser's thread pool could run
+        after the stream had written the loop's older state back into the box, and send that."""
         if event.client is None:  # set by the stream from the loop's state, not by a user
             return
-        self.commands.set(name, bool(self.toggles[name].value))
+        value = bool(self.toggles[name].value)
+        self._toggles_sent[name] = (value, time.monotonic())
+        self.commands.set(name, value)
 
     def _show_toggles(self, toggles: dict) -> None:
-        """Checkboxes as the loop has them (None: greyed out, the scenario has no such part)."""
+        """Checkboxes as the loop has them (None: greyed out, the scenario has no such part),
+        except one the user changed less than TOGGLE_ACK_S ago that the loop has not applied yet
+        (a snapshot older than the click would flip it back)."""
+        now = time.monotonic()
         for name, box in self.toggles.items():
             state = toggles.get(name)
             box.disabled = state is None or self._recording
+            sent = self._toggles_sent.get(name)
+            if sent is not None and sent[0] != state and now - sent[1] < TOGGLE_ACK_S:
+                continue
             if state is not None:
                 box.value = bool(state)
 
@@ -388,6 +405,7 @@ class App:
         self._shown_scenario = name
         self.commands.event("scenario", name)
         self._gains = self._config_gains(cfg)
+        self._toggles_sent.clear()  # the new scenario's toggles replace any change not yet applied
         self._show_toggles(config_toggles(cfg))
         self._show_gains()
         self.gizmo.position = tuple(cfg.target.start_m)

@@ -1,0 +1,81 @@
+"""The UI's constraint checkboxes against the stream that writes the loop's state back into
+them: a user's click reaches the loop even while older snapshots keep arriving, and a change the
+loop does not apply is shown as the loop has it once TOGGLE_ACK_S has passed.
+
+A raw websocket client sends the click, as a browser would (viser's own message), while a thread
+plays the stream with a snapshot from before the click, as fast as it can."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import msgspec
+import pytest
+import viser
+from viser import _messages
+from websockets.sync.client import connect
+
+from vsdemo.config import load_run_config
+from vsdemo.ui.commands import Commands
+from vsdemo.ui.served import free_port, wait_for
+from vsdemo.ui.viser_app import TOGGLE_ACK_S, App
+
+
+def _encode(message) -> bytes:
+    return msgspec.msgpack.encode(message.as_serializable_dict())
+
+
+class _NoLoop:
+    """The backend's side the App reads: the commands it writes, no snapshot yet."""
+
+    def __init__(self):
+        self.commands = Commands()
+
+    def latest(self):
+        return None
+
+
+@pytest.fixture(scope="module")
+def app():
+    port = free_port()
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    app = App(server, _NoLoop(), load_run_config("gaze_occlusion"))
+    yield app, port
+    server.stop()
+
+
+def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app):
+    app, port = app
+    before = {"self_collision": True, "occlusion": True, "fov": False, "gaze": True}
+    app._show_toggles(before)
+    box = app.toggles["self_collision"]
+    assert box.value is True
+    stop = threading.Event()
+
+    def stale_stream():  # the loop has not applied the click yet: every snapshot still says True
+        while not stop.is_set():
+            app._show_toggles(before)
+            time.sleep(0.0005)
+
+    stream = threading.Thread(target=stale_stream, daemon=True)
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        # viser counts a client as connected from its first camera message.
+        camera = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (3.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
+                                               (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
+        ws.send(_encode(camera))
+        wait_for(lambda: len(app.server.get_clients()) > 0, 10, "the client to connect")
+        stream.start()
+        try:
+            click = _messages.GuiUpdateMessage(box._impl.uuid, {"value": False})
+            ws.send(_encode(click))
+            settings = {}
+            wait_for(lambda: settings.update(app.commands.take()[0]) or "self_collision" in settings, 10,
+                     "the click to become a command")
+            assert settings["self_collision"] is False
+            assert box.value is False  # the older snapshots do not flip it back...
+            time.sleep(TOGGLE_ACK_S + 0.2)
+            assert box.value is True  # ...but the loop's state wins once TOGGLE_ACK_S has passed
+        finally:
+            stop.set()
+            stream.join()
