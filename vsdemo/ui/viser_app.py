@@ -59,6 +59,17 @@ def _rot_to_wxyz(R: np.ndarray) -> np.ndarray:
     return vtf.SO3.from_matrix(R).wxyz
 
 
+def _on_event_loop(callback):
+    """``callback`` as an async viser callback: viser awaits it on its event loop as the client's
+    message arrives, so the value a handle holds then is the client's. A plain callback runs
+    later in viser's thread pool, after the stream may have written the loop's older state back
+    into the handle (a checkbox click was lost that way), and would send that instead."""
+    async def run(event) -> None:
+        callback(event)
+
+    return run
+
+
 class _FastViserUrdf:
     """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 32 of 63),
     their rotations computed for all at once, and a frame is sent only when it moved.
@@ -207,14 +218,14 @@ class App:
             visible=cfg.target.enabled, depth_test=False, line_width=3.0,
         )
         self._dragging = False
-        self.gizmo.on_update(self._on_gizmo)
+        self.gizmo.on_update(_on_event_loop(self._on_gizmo))
         # The PBVS hand goal frame d: its own gizmo, with rotations (a pose goal).
         self.hand_gizmo = scene.add_transform_controls(
             "/hand_goal", scale=0.18, visible=False, depth_test=False, line_width=2.5,
         )
         scene.add_frame("/hand_goal/axes", axes_length=0.1, axes_radius=0.005)
         self._dragging_hand = False
-        self.hand_gizmo.on_update(self._on_hand_gizmo)
+        self.hand_gizmo.on_update(_on_event_loop(self._on_hand_gizmo))
         self.frustum = scene.add_camera_frustum("/head_camera", fov=self.camera_fov_y, aspect=4 / 3, scale=0.12,
                                                 color=(30, 110, 230), thickness=0.006, visible=False)
         self.com_sphere = scene.add_icosphere("/com", radius=0.025, color=(250, 200, 0), visible=False)
@@ -279,11 +290,7 @@ class App:
             self._toggles_sent: dict[str, tuple[bool, float]] = {}  # name -> (value, time.monotonic())
             for name in TOGGLES:
                 box = gui.add_checkbox(TOGGLE_LABELS[name], initial_value=False, disabled=True)
-
-                async def on_toggle(event, name=name) -> None:
-                    self._on_toggle(name, event)
-
-                box.on_update(on_toggle)
+                box.on_update(_on_event_loop(lambda event, name=name: self._on_toggle(name, event)))
                 self.toggles[name] = box
             self._show_toggles(config_toggles(cfg))
             self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
@@ -342,9 +349,6 @@ class App:
         self.commands.set("hand_goal", (*self.hand_gizmo.position, *self.hand_gizmo.wxyz))
 
     def _on_toggle(self, name: str, event) -> None:
-        """Runs on viser's event loop as the client's message arrives (an async callback): the
-        box's value is the one the client sent. A callback in viser's thread pool could run
-        after the stream had written the loop's older state back into the box, and send that."""
         if event.client is None:  # set by the stream from the loop's state, not by a user
             return
         value = bool(self.toggles[name].value)
