@@ -336,10 +336,13 @@ def test_ui_in_a_real_browser(browser_ui):
     # --- a constraint checkbox switches the constraint in the loop (live: no rebuild).
     build = ui.snapshot().build
     box = page.get_by_label("Self-collision")
+    clicks_seen = []  # (from a client, the server's value) of each update the server saw
+    app.toggles["self_collision"].on_update(
+        lambda e: clicks_seen.append((e.client is not None, app.toggles["self_collision"].value)))
 
     def toggle_state():
         return (f"page checked={box.is_checked()} disabled={box.is_disabled()}, server value="
-                f"{app.toggles['self_collision'].value}, loop {ui.snapshot().toggles}")
+                f"{app.toggles['self_collision'].value}, updates seen {clicks_seen}, loop {ui.snapshot().toggles}")
 
     box.click()
     poll(lambda: ui.snapshot().toggles.get("self_collision") is False, 20, "self-collision off in the loop",

@@ -79,3 +79,16 @@ def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app):
         finally:
             stop.set()
             stream.join()
+
+
+def test_the_loops_own_changes_are_shown(app):
+    """A change of the loop's state (a rebuild, another tab's click applied) is written to the
+    box; a part the scenario lacks (None) greys the box out."""
+    app, _ = app
+    box = app.toggles["occlusion"]
+    app._show_toggles({"occlusion": True})
+    assert box.value is True and not box.disabled
+    app._show_toggles({"occlusion": False})
+    assert box.value is False
+    app._show_toggles({"occlusion": None})
+    assert box.disabled

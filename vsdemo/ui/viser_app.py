@@ -287,7 +287,11 @@ class App:
         self._recording = False
         with gui.add_folder("Tasks and constraints"):
             self.toggles = {}
-            self._toggles_sent: dict[str, tuple[bool, float]] = {}  # name -> (value, time.monotonic())
+            # The loop's toggles as last shown, and the user's changes it has not shown yet:
+            # name -> (value, time.monotonic()); written on viser's event loop, read by the stream.
+            self._toggles_shown: dict[str, bool | None] = {}
+            self._toggles_sent: dict[str, tuple[bool, float]] = {}
+            self._toggles_lock = threading.Lock()
             for name in TOGGLES:
                 box = gui.add_checkbox(TOGGLE_LABELS[name], initial_value=False, disabled=True)
                 box.on_update(_on_event_loop(lambda event, name=name: self._on_toggle(name, event)))
@@ -352,22 +356,29 @@ class App:
         if event.client is None:  # set by the stream from the loop's state, not by a user
             return
         value = bool(self.toggles[name].value)
-        self._toggles_sent[name] = (value, time.monotonic())
+        with self._toggles_lock:
+            self._toggles_sent[name] = (value, time.monotonic())
         self.commands.set(name, value)
 
     def _show_toggles(self, toggles: dict) -> None:
-        """Checkboxes as the loop has them (None: greyed out, the scenario has no such part),
-        except one the user changed less than TOGGLE_ACK_S ago that the loop has not applied yet
-        (a snapshot older than the click would flip it back)."""
+        """Checkboxes as the loop has them (None: greyed out, the scenario has no such part).
+        A box is written when the loop's state of it changes, not from every snapshot: one taken
+        before a click reached the loop would undo the click. A click the loop has not taken
+        after TOGGLE_ACK_S (refused) is undone once."""
         now = time.monotonic()
-        for name, box in self.toggles.items():
-            state = toggles.get(name)
-            box.disabled = state is None or self._recording
-            sent = self._toggles_sent.get(name)
-            if sent is not None and sent[0] != state and now - sent[1] < TOGGLE_ACK_S:
-                continue
-            if state is not None:
-                box.value = bool(state)
+        with self._toggles_lock:
+            for name, box in self.toggles.items():
+                state = toggles.get(name)
+                box.disabled = state is None or self._recording
+                changed = name not in self._toggles_shown or self._toggles_shown[name] != state
+                self._toggles_shown[name] = state
+                sent = self._toggles_sent.get(name)
+                refused = sent is not None and sent[0] != state and now - sent[1] >= TOGGLE_ACK_S
+                if sent is not None and (refused or sent[0] == state):
+                    del self._toggles_sent[name]  # settled: the loop has it, or refused it
+                pending = name in self._toggles_sent  # a click on its way: leave the box alone
+                if state is not None and not pending and (changed or refused):
+                    box.value = bool(state)
 
     def _on_record(self) -> None:
         s = self.backend.latest()
@@ -409,7 +420,9 @@ class App:
         self._shown_scenario = name
         self.commands.event("scenario", name)
         self._gains = self._config_gains(cfg)
-        self._toggles_sent.clear()  # the new scenario's toggles replace any change not yet applied
+        with self._toggles_lock:  # the new scenario's toggles replace any change not yet applied
+            self._toggles_shown.clear()
+            self._toggles_sent.clear()
         self._show_toggles(config_toggles(cfg))
         self._show_gains()
         self.gizmo.position = tuple(cfg.target.start_m)
