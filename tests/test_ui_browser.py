@@ -107,8 +107,9 @@ def page_text(page) -> str:
     return page.evaluate("() => document.body.innerText")
 
 
-def status_value(page, label: str, pattern: str = r"(-?[\d.]+)"):
-    m = re.search(re.escape(label) + r"\s+" + pattern, page_text(page))
+def status_value(page_or_text, label: str, pattern: str = r"(-?[\d.]+)"):
+    text = page_or_text if isinstance(page_or_text, str) else page_text(page_or_text)
+    m = re.search(re.escape(label) + r"\s+" + pattern, text)
     return float(m.group(1)) if m else None
 
 
@@ -302,12 +303,19 @@ def test_ui_in_a_real_browser(browser_ui):
         poll(lambda: peak.px > 8.0 and (s := ui.snapshot()).gaze_state == "converged" and s.t > t_moved + 0.5,
              60, "the gaze error to jump and converge", detail=lambda: f"peak {peak.px:.1f} px, "
              f"{describe(ui.snapshot())}")
-    poll(lambda: re.search(r"gaze\s+converged", page_text(page)), 20, "'converged' on the page")
-    error_px = status_value(page, "gaze error")
-    # "converged" is ‖e‖∞ below converged_below (normalized); the page shows ‖e‖₂ in pixels.
+    # "converged" is ‖e‖∞ below converged_below (normalized); the page shows ‖e‖₂ in pixels. Both
+    # are read from one page text: the next status update may already say "converging" again.
     cam_model = ui.snapshot().camera
     converged_px = math.sqrt(2) * ui.cfg.gaze.converged_below * max(cam_model.fx, cam_model.fy)
-    assert error_px is not None and error_px < converged_px, page_text(page)
+
+    def converged_on_page():
+        text = page_text(page)
+        error_px = status_value(text, "gaze error")
+        return (re.search(r"gaze\s+converged", text) is not None and error_px is not None
+                and error_px < converged_px)
+
+    poll(converged_on_page, 20, f"'converged' on the page with its error below {converged_px:.1f} px",
+         detail=lambda: page_text(page))
 
     log(f"gaze converged after a {peak.px:.1f} px peak")
     # --- the camera panel shows the new view (the head turned up).
