@@ -127,7 +127,7 @@ def _ellipse_area_dalpha(alpha: float, theta: float) -> float:
 def _alpha_from_area(area_n: float, theta: float, alpha0: float | None = None) -> float:
     """Invert _ellipse_area in alpha (increasing in alpha on (0, pi/2 - theta)): Newton steps
     from alpha0 (default: the small-sphere guess A ~ pi a² / cos³(theta)), kept inside a
-    bisection bracket; ~4 steps to 1e-15 rad where 60 bisections took ~6x as long."""
+    bisection bracket: a few steps to 1e-15 rad, 5-10x faster than the 60 bisections it replaced."""
     lo, hi = 0.0, 0.5 * math.pi - theta
     alpha = math.sqrt(area_n * math.cos(theta) ** 3 / math.pi) if alpha0 is None else alpha0
     if not lo < alpha < hi:
