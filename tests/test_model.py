@@ -1,6 +1,7 @@
 """Model consistency: PyBullet (what simulates) vs pinocchio (what the controller models).
 
-Both load the one processed URDF (``load_robot("jvrc1").urdf_path``). The simulator is driven
+Pinocchio loads the processed URDF (``load_robot("jvrc1").urdf_path``), PyBullet the same
+with its fixed links merged (``sim_urdf_path``). The simulator is driven
 through its public methods (``Simulation.reset``, ``read_state``, ``link_placement``,
 ``com_position``) so that these tests exercise the real code; raw pybullet calls are used only
 to set what ``Simulation`` has no setter for (velocities) and to write joints behind its back.
@@ -123,18 +124,49 @@ def test_base_pose_is_the_base_link_frame(robot, sim):
         assert t_err <= POSE_TOL and r_err <= POSE_TOL
 
 
-def test_all_link_poses_match_at_random_configurations(robot, sim):
-    rng = np.random.default_rng(SEED + 2)
-    data = robot.model.createData()
+def test_all_link_poses_match_at_random_configurations(robot, sim, urdf):
+    """Every PyBullet link, and every URDF link (the ones merged into their host in the
+    simulator included: camera, sensors, fingers, marker dots), is where pinocchio puts it."""
     names = common_links(robot, sim)
     assert len(names) == len(sim.link_index)  # every PyBullet link has a pinocchio frame
+    links = {link.get("name") for link in urdf.iter("link")}
+    assert set(sim.frame_links) == links
+    assert {"rcamera", "right_hand_dot0", "R_UTHUMB_S"} <= links - set(sim.link_index)  # merged
+    poses = {**{("link", n): lambda n=n: sim.link_placement(sim.link_index[n]) for n in names},
+             **{("frame", n): lambda n=n: sim.frame_placement(n) for n in links}}
+    rng = np.random.default_rng(SEED + 2)
+    data = robot.model.createData()
     for _ in range(3):
         q = random_configuration(robot, rng)
         sim.reset(q)
         pin.framesForwardKinematics(robot.model, data, q)
-        for name in names:
-            t_err, r_err = se3_error(sim.link_placement(sim.link_index[name]), data.oMf[robot.model.getFrameId(name)])
-            assert t_err <= POSE_TOL and r_err <= POSE_TOL, name
+        for (kind, name), pose in poses.items():
+            t_err, r_err = se3_error(pose(), data.oMf[robot.model.getFrameId(name)])
+            assert t_err <= POSE_TOL and r_err <= POSE_TOL, (kind, name)
+
+
+def test_simulator_links_carry_the_lumped_inertias(robot, sim):
+    """Each PyBullet link has the mass, CoM and inertia tensor of everything pinocchio attaches
+    rigidly to its joint, and the joint-space mass matrices agree (the merge keeps the dynamics)."""
+    model = robot.model
+    for name, link in sim.link_index.items():
+        j = 1 if link == -1 else model.getJointId(pybullet.getJointInfo(sim.body, link, physicsClientId=sim.client)[1].decode())
+        mass, _, moments, com, orn = pybullet.getDynamicsInfo(sim.body, link, physicsClientId=sim.client)[:5]
+        R = np.array(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        expected = model.inertias[j]
+        assert abs(mass - expected.mass) <= MASS_TOL, name
+        np.testing.assert_allclose(com, expected.lever, atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(R @ np.diag(moments) @ R.T, expected.inertia, atol=1e-9, err_msg=name)
+    rng = np.random.default_rng(SEED + 6)
+    order = np.argsort(sim.joint_ids)  # PyBullet's degrees of freedom: by link index
+    for _ in range(3):
+        q = random_configuration(robot, rng)
+        sim.reset(q)
+        M_sim = np.array(pybullet.calculateMassMatrix(sim.body, q[7:][order].tolist(), physicsClientId=sim.client))
+        M = pin.crba(model, model.createData(), q)
+        dofs = np.array(sim.joint_ids)  # every PyBullet joint moves: link index = degree of freedom
+        np.testing.assert_allclose(M_sim[6:, 6:][np.ix_(dofs, dofs)], M[6:, 6:], atol=1e-9)
+        assert np.abs(M[6:, 6:]).max() > 1.0
 
 
 def test_queries_follow_the_physics_state(robot, sim):
@@ -169,18 +201,18 @@ BASE_INERTIAL_OFFSET = np.array([0.05, 0.02, -0.03])  # [m], base link frame
 
 @pytest.fixture(scope="module")
 def offset_sim(robot, tmp_path_factory):
-    """A Simulation of the same URDF but with the root's inertial moved off the link origin.
+    """A Simulation of the same URDF but with the root's inertial moved to another offset.
 
-    JVRC-1's processed root has its (tiny) inertial at the origin, so PyBullet's base frame (the
-    inertial frame) is the link frame and an offset mistake cannot show; most humanoid URDFs
-    have a massive root with an offset CoM. Only the PyBullet side uses this file.
+    The simulator's root carries the pelvis (merged: a CoM 3.5 cm off the link origin); this
+    moves it elsewhere, so a mistake in PyBullet's base frame (the inertial frame) cannot hide
+    behind one particular offset. Only the PyBullet side uses this file.
     """
-    root = ET.parse(robot.urdf_path).getroot()
+    root = ET.parse(robot.sim_urdf_path).getroot()
     base = next(link for link in root.iter("link") if link.get("name") == robot.cfg.base_link)
     base.find("inertial/origin").set("xyz", " ".join(repr(float(x)) for x in BASE_INERTIAL_OFFSET))
     path = tmp_path_factory.mktemp("urdf") / "offset.urdf"
     path.write_text(ET.tostring(root, encoding="unicode"))
-    variant = dataclasses.replace(robot, urdf_path=path)
+    variant = dataclasses.replace(robot, sim_urdf_path=path)
     s = Simulation(variant, load_run_config("stand"), robot.neutral_half_sitting())
     np.testing.assert_allclose(s._T_link_inertial.translation, BASE_INERTIAL_OFFSET, atol=1e-12)
     yield s
@@ -263,12 +295,14 @@ def test_joint_ordering_pybullet_to_pinocchio(robot, sim):
 
 def test_locked_joints_are_fixed_and_the_model_is_the_reduced_one(robot, sim):
     """The processed URDF fixes the locked joints (fingers, at 0) for both tools: PyBullet has
-    them as fixed joints, and pinocchio's model is the one buildReducedModel gives from the
-    URDF with those joints movable (same joints, frames, masses, M(q), h(q, v))."""
+    no such joints (merged away with every fixed link: one link per movable joint), and
+    pinocchio's model is the one buildReducedModel gives from the URDF with those joints movable
+    (same joints, frames, masses, M(q), h(q, v))."""
     locked = robot.cfg.locked_joints
-    types = {pybullet.getJointInfo(sim.body, sim.joint_index[j], physicsClientId=sim.client)[2] for j in locked}
-    assert types == {pybullet.JOINT_FIXED}
-    assert not set(locked) & set(robot.joint_names)
+    fixed = {j.get("name") for j in ET.parse(robot.urdf_path).getroot().iter("joint") if j.get("type") == "fixed"}
+    assert set(locked) <= fixed
+    assert not set(locked) & set(robot.joint_names) and not set(locked) & set(sim.joint_index)
+    assert sorted(sim.joint_index) == sorted(robot.joint_names)
 
     source, package_root = source_urdf(robot.cfg)
     movable = process_urdf_text(source.read_text(), dataclasses.replace(robot.cfg, locked_joints=[]), package_root)
@@ -321,7 +355,12 @@ def test_read_state_velocity_convention(robot, sim):
             pybullet.resetJointState(sim.body, jid, float(angle), float(rate), physicsClientId=sim.client)
         s = sim.read_state()
         R = pin.Quaternion(q[3:7]).toRotationMatrix()  # q[3:7] is (x, y, z, w), as pinocchio's
-        assert np.max(np.abs(s.v[:3] - R.T @ lin_world)) <= READ_TOL
+        # PyBullet's base velocity is its inertial frame's (the merged pelvis: off the origin)
+        inertial_m = np.asarray(pybullet.getBasePositionAndOrientation(sim.body, physicsClientId=sim.client)[0])
+        offset_m = sim.link_placement(-1).translation - inertial_m
+        assert np.linalg.norm(offset_m) > 0.01
+        v_origin_world = lin_world + np.cross(ang_world, offset_m)
+        assert np.max(np.abs(s.v[:3] - R.T @ v_origin_world)) <= READ_TOL
         assert np.max(np.abs(s.v[3:6] - R.T @ ang_world)) <= READ_TOL
         assert np.max(np.abs(s.v[6:] - qd)) <= READ_TOL
         # Teeth: world axes are not the base axes (the base is rotated).

@@ -160,7 +160,6 @@ class ClosedLoop:
         self.perception: Perception | None = None
         self.target_script: TargetScript | None = None
         self.gaze: ImagePointTask | None = None
-        self._camera_link = self.sim.link_index[robot.cfg.camera_frame]
         if cfg.target.enabled:
             t = cfg.target
             self.target_script = TargetScript(t.start_m, [Move(m.t_s, m.position_m, m.duration_s) for m in t.moves])
@@ -193,7 +192,6 @@ class ClosedLoop:
             if h.hand not in robot.hand_frame_ids:
                 raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {h.hand!r}")
             self.hand_frame_id = robot.hand_frame_ids[h.hand]
-            self._hand_link = self.sim.link_index[robot.cfg.hands[h.hand]]
             self.hand_goals = [(g.t_s, hand_goal_pose(g.position_m, g.rpy_rad)) for g in h.goals]
             if self.hand_goals and self.hand_goals[0][0] > 0.0:
                 # Until the first goal's time the hand holds where it starts (the model's pose):
@@ -259,7 +257,7 @@ class ClosedLoop:
     # ------------------------------------------------------------------ ground truth (metrics)
 
     def true_camera_placement(self) -> pin.SE3:
-        return self.sim.link_placement(self._camera_link)
+        return self.sim.frame_placement(self.robot.cfg.camera_frame)
 
     def target_hidden(self, t: float) -> bool:
         return any(t0 <= t < t1 for t0, t1 in self.cfg.target.hidden_intervals_s)
@@ -274,7 +272,7 @@ class ClosedLoop:
         return goal
 
     def true_hand_placement(self) -> pin.SE3:
-        return self.sim.link_placement(self._hand_link)
+        return self.sim.frame_placement(self.robot.cfg.hands[self.cfg.hand.hand])
 
     def true_target_in_camera(self) -> np.ndarray:
         """The target centre in the true camera frame [m] (ground truth, metrics only)."""

@@ -204,7 +204,7 @@ def scene_from_simulation(
     unknown = set(moving) - {o.name for o in objects} - {"target"}  # "target": the default, may be absent
     if unknown:
         raise ValueError(f"moving objects not in the scene: {sorted(unknown)}")
-    return SceneDescription(str(sim.robot.urdf_path), camera, ground, tuple(objects), bool(shadows),
+    return SceneDescription(str(sim.robot.sim_urdf_path), camera, ground, tuple(objects), bool(shadows),
                             sim.ground, sim.body)
 
 

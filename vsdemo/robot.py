@@ -1,4 +1,4 @@
-"""The robot description: one processed URDF for both pinocchio and PyBullet.
+"""The robot description: one processed URDF for pinocchio, the same merged for PyBullet.
 
 Processing (done once, cached by content hash):
 - ``package://`` mesh paths become absolute, so both tools find the meshes;
@@ -9,6 +9,9 @@ Processing (done once, cached by content hash):
 - the locked joints (fingers, at angle 0) become fixed joints, for both tools: pinocchio's model
   is then the one ``buildReducedModel`` would give, and PyBullet has no finger servos to solve
   (stiff servos held them before: the same rigid fingers, at ~1.6-2x the cost of a physics step).
+
+The simulator's URDF (:func:`simulator_urdf_text`) is that URDF with every fixed joint's child
+folded into the link of the movable joint above it: one PyBullet link per movable joint.
 """
 
 from __future__ import annotations
@@ -86,6 +89,91 @@ def process_urdf_text(text: str, cfg: RobotConfig, package_root: Path) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def simulator_urdf_text(text: str, model: pin.Model) -> str:
+    """The processed URDF ``text`` with its fixed links merged, for PyBullet.
+
+    Every link on a fixed joint (sensor and camera frames, locked fingers, marker dots) is folded
+    into its host, the link of the first movable joint above it (or the root): its visuals and
+    collisions move there with their origins composed, joints hanging from it are re-parented,
+    and each host's inertial becomes the lumped one pinocchio computed from ``text`` (``model``:
+    built from it; ``model.inertias[j]`` holds every body rigidly attached to joint j). PyBullet
+    solves a multibody of 32 links instead of 63 for JVRC-1: a physics step costs ~20 % less.
+    (PyBullet's own URDF_MERGE_FIXED_LINKS drops the inertial origins it merges, bullet3 PR
+    #4683: the base's CoM moved by 3.5 cm and the robot's by 8 mm.)
+
+    Frames keep their poses: a host keeps its frame, which is its joint's frame, the one
+    pinocchio places the merged link's frame in (``frame.placement``); Simulation.frame_links
+    uses the same placements to find the merged links in the simulator.
+    """
+    root = ET.fromstring(text)
+    links = {link.get("name"): link for link in root.iter("link")}
+    child_of = {joint.find("child").get("link"): joint for joint in root.iter("joint")}
+    link_of_joint = {joint.get("name"): link for link, joint in child_of.items()}
+    root_link = next(name for name in links if name not in child_of)
+    host = {}  # link -> (host link, pose of the link in the host's frame)
+    for frame in model.frames:
+        if frame.type == pin.FrameType.BODY and frame.name in links:
+            j = frame.parentJoint  # 1: the free flyer, whose body is the root link
+            host[frame.name] = (root_link if j == 1 else link_of_joint[model.names[j]], frame.placement)
+    for name, link in links.items():
+        host_name, T_host_link = host[name]
+        if host_name == name:
+            continue
+        for element in link.findall("visual") + link.findall("collision"):
+            _set_origin(element, T_host_link * _origin(element))
+            links[host_name].append(element)
+        root.remove(link)
+    for joint in list(root.iter("joint")):
+        if joint.get("type") == "fixed":
+            root.remove(joint)
+            continue
+        parent = joint.find("parent")
+        host_name, T_host_parent = host[parent.get("link")]
+        if host_name != parent.get("link"):
+            parent.set("link", host_name)
+            _set_origin(joint, T_host_parent * _origin(joint))
+    for name, link in links.items():
+        if host[name][0] == name:
+            j = 1 if name == root_link else model.getJointId(child_of[name].get("name"))
+            for inertial in link.findall("inertial"):
+                link.remove(inertial)
+            link.insert(0, _inertial(model.inertias[j]))
+    return ET.tostring(root, encoding="unicode")
+
+
+def _origin(element: ET.Element) -> pin.SE3:
+    origin = element.find("origin")
+    if origin is None:
+        return pin.SE3.Identity()
+    xyz = np.array([float(x) for x in origin.get("xyz", "0 0 0").split()])
+    rpy = np.array([float(x) for x in origin.get("rpy", "0 0 0").split()])
+    return pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz)
+
+
+def _set_origin(element: ET.Element, T: pin.SE3) -> None:
+    origin = element.find("origin")
+    if origin is None:
+        origin = ET.Element("origin")
+        element.insert(0, origin)
+    origin.set("xyz", " ".join(map(repr, T.translation.tolist())))
+    origin.set("rpy", " ".join(map(repr, pin.rpy.matrixToRpy(T.rotation).tolist())))
+
+
+def _inertial(inertia: pin.Inertia) -> ET.Element:
+    """A URDF <inertial>: mass, CoM in the link frame, inertia about the CoM on its principal
+    axes (the origin's rpy): PyBullet ignores a tensor's products of inertia (ixy, ixz, iyz)."""
+    moments, axes = np.linalg.eigh(inertia.inertia)  # inertia = axes · diag(moments) · axesᵀ
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] *= -1.0  # a rotation, not a reflection
+    element = ET.Element("inertial")
+    ET.SubElement(element, "origin", xyz=" ".join(map(repr, inertia.lever.tolist())),
+                  rpy=" ".join(map(repr, pin.rpy.matrixToRpy(axes).tolist())))
+    ET.SubElement(element, "mass", value=repr(float(inertia.mass)))
+    ixx, iyy, izz = map(repr, moments.tolist())
+    ET.SubElement(element, "inertia", ixx=ixx, iyy=iyy, izz=izz, ixy="0", ixz="0", iyz="0")
+    return element
+
+
 def _lock(joint: ET.Element) -> None:
     """Make a movable joint fixed at angle 0: its origin is then the child's placement."""
     joint.set("type", "fixed")
@@ -129,11 +217,15 @@ def _sole_collision(cfg: RobotConfig) -> ET.Element:
 def processed_urdf_path(cfg: RobotConfig) -> Path:
     """Write (once) and return the processed URDF, named by the hash of its content."""
     urdf, package_root = source_urdf(cfg)
-    text = process_urdf_text(urdf.read_text(), cfg, package_root)
+    return _write_once(cfg.name, process_urdf_text(urdf.read_text(), cfg, package_root))
+
+
+def _write_once(name: str, text: str) -> Path:
+    """A temporary file holding ``text``, named by its hash (written by the first caller)."""
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
     out_dir = Path(tempfile.gettempdir()) / "vsdemo-urdf"
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{cfg.name}-{digest}.urdf"
+    path = out_dir / f"{name}-{digest}.urdf"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)
@@ -155,7 +247,8 @@ class Robot:
     """The controller's reduced pinocchio model and the robot's facts from its config."""
 
     cfg: RobotConfig
-    urdf_path: Path
+    urdf_path: Path                 # the processed URDF (pinocchio, the UI)
+    sim_urdf_path: Path             # the same with its fixed links merged (PyBullet)
     model: pin.Model
     joint_names: list[str]          # actuated joints of the reduced model, in v order (after base)
     q_lower: np.ndarray             # (n_joints,) [rad]
@@ -261,9 +354,11 @@ def load_robot(name: str) -> Robot:
     contacts = {
         foot: ContactPoints(link, frame_id(link, "feet"), corners.copy()) for foot, link in cfg.feet.items()
     }
+    sim_urdf_path = _write_once(f"{cfg.name}-sim", simulator_urdf_text(urdf_path.read_text(), model))
     robot = Robot(
         cfg=cfg,
         urdf_path=urdf_path,
+        sim_urdf_path=sim_urdf_path,
         model=model,
         joint_names=joint_names,
         q_lower=q_lower,

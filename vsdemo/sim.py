@@ -55,20 +55,22 @@ class Simulation:
         self.ground = self._make_ground()
         base_pos, base_quat = q0[:3], q0[3:7]
         self.body = p.loadURDF(
-            str(robot.urdf_path),
+            str(robot.sim_urdf_path),
             basePosition=base_pos.tolist(),
             baseOrientation=base_quat.tolist(),
             flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
         )
-        self.link_index = {p.getBodyInfo(self.body)[0].decode(): -1}
+        self.link_index = {p.getBodyInfo(self.body)[0].decode(): -1}  # PyBullet's links (fixed ones merged)
         self.joint_index: dict[str, int] = {}
         for i in range(p.getNumJoints(self.body)):
             info = p.getJointInfo(self.body, i)
             self.joint_index[info[1].decode()] = i
             self.link_index[info[12].decode()] = i
+        self.frame_links = self._frame_links(robot)
         self.joint_ids = [self.joint_index[name] for name in robot.joint_names]
-        self.foot_link_ids = {foot: self.link_index[c.frame] for foot, c in robot.contacts.items()}
-        self.torso_link_id = self.link_index[robot.cfg.torso_link]
+        self.foot_frames = {foot: c.frame for foot, c in robot.contacts.items()}
+        self.foot_link_ids = {foot: self.frame_links[frame][0] for foot, frame in self.foot_frames.items()}
+        self.torso_link_id = self.frame_links[robot.cfg.torso_link][0]
         for link in self.foot_link_ids.values():
             # Friction anchors stop the slow creep of PyBullet's iterative friction under a
             # standing load (4.3 mm in 8 s without, 0.7 mm with, at 10 solver iterations).
@@ -83,6 +85,23 @@ class Simulation:
         # land inside a timed run.
         self._renderer = SceneRenderer(self.client, self.ground, [self.body])
         self._external_force: tuple[np.ndarray, float] | None = None  # (force_N, until_t)
+
+    def _frame_links(self, robot: Robot) -> dict[str, tuple[int, pin.SE3]]:
+        """Every URDF link -> (the PyBullet link that holds it, its pose in that link's frame).
+
+        A link on a movable joint is a PyBullet link of its own (pose: identity); a fixed joint's
+        child was merged into its parent (robot.simulator_urdf_text): it rides on the link of the movable
+        joint above it, at the fixed pose the URDF gives, which is pinocchio's frame placement in
+        its parent joint (a PyBullet link's frame is its joint's frame, as in pinocchio)."""
+        model = robot.model
+        out = {}
+        for frame in model.frames:
+            if frame.type != pin.FrameType.BODY or frame.parentJoint == 0:
+                continue
+            joint = frame.parentJoint
+            link = -1 if joint == 1 else self.joint_index[model.names[joint]]  # joint 1: the free flyer
+            out[frame.name] = (link, frame.placement.copy())
+        return out
 
     # ------------------------------------------------------------------ world
 
@@ -191,10 +210,15 @@ class Simulation:
             return pin.XYZQUATToSE3(np.concatenate([state[4], state[5]]))
         return self._query(("link", link_id), compute).copy()
 
+    def frame_placement(self, name: str) -> pin.SE3:
+        """World pose of any URDF link's frame, merged ones included (ground truth)."""
+        link, T_link_frame = self.frame_links[name]
+        return self.link_placement(link) * T_link_frame
+
     def sole_centers(self) -> dict[str, np.ndarray]:
         """World position of each sole's bottom-face centre (ground truth: slip metric)."""
         centre = np.asarray(self.robot.cfg.sole.center_in_ankle_m)
-        return {foot: self.link_placement(link).act(centre) for foot, link in self.foot_link_ids.items()}
+        return {foot: self.frame_placement(frame).act(centre) for foot, frame in self.foot_frames.items()}
 
     def sole_corner_positions_in_contact(self) -> np.ndarray:
         """(k, 3) world positions of the sole corners of the feet touching the ground."""
@@ -202,7 +226,7 @@ class Simulation:
         points = []
         for foot, link in self.foot_link_ids.items():
             if link in touching:
-                T = self.link_placement(link)
+                T = self.frame_placement(self.foot_frames[foot])
                 points.append(self.robot.contacts[foot].corners_in_frame @ T.rotation.T + T.translation)
         return np.concatenate(points) if points else np.zeros((0, 3))
 
