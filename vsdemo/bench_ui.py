@@ -84,6 +84,8 @@ if __name__ == "__main__":
     import json
     import sys
 
-    result = bench_ui(window_s=float(sys.argv[1]) if len(sys.argv) > 1 else 20.0)
+    # python -m vsdemo.bench_ui [WINDOW_S [SCENARIO]]
+    window_s = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
+    result = bench_ui(sys.argv[2] if len(sys.argv) > 2 else "gaze_occlusion", window_s)
     print_ui(result)
     print(json.dumps(result, indent=2))

@@ -21,7 +21,9 @@ from .panel import camera_panel_image, placeholder_image
 from .runner import config_toggles
 from .snapshot import Snapshot
 
-SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view (each update: a render in every browser)
+SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view. Not what a browser's drawing costs:
+                          # viser's canvas redraws every animation frame (a headless software-WebGL
+                          # Chromium took 1.05 cores at 10 and at 20 Hz, shadows on or off)
 IMAGE_HZ = 12.0           # camera panel
 STATUS_HZ = 5.0           # status text and the gaze error plot
 TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop to apply it
