@@ -102,19 +102,16 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
     #4683: the base's CoM moved by 3.5 cm and the robot's by 8 mm.)
 
     Frames keep their poses: a host keeps its frame, which is its joint's frame, the one
-    pinocchio places the merged link's frame in (``frame.placement``); Simulation.frame_links
-    uses the same placements to find the merged links in the simulator.
+    pinocchio places the merged link's frame in (:func:`link_hosts`, which Simulation.frame_links
+    uses to find the merged links in the simulator).
     """
     root = ET.fromstring(text)
     links = {link.get("name"): link for link in root.iter("link")}
     child_of = {joint.find("child").get("link"): joint for joint in root.iter("joint")}
     link_of_joint = {joint.get("name"): link for link, joint in child_of.items()}
     root_link = next(name for name in links if name not in child_of)
-    host = {}  # link -> (host link, pose of the link in the host's frame)
-    for frame in model.frames:
-        if frame.type == pin.FrameType.BODY and frame.name in links:
-            j = frame.parentJoint  # 1: the free flyer, whose body is the root link
-            host[frame.name] = (root_link if j == 1 else link_of_joint[model.names[j]], frame.placement)
+    host = {name: (root_link if joint is None else link_of_joint[joint], T)  # (host link, pose in it)
+            for name, (joint, T) in link_hosts(model).items()}
     for name, link in links.items():
         host_name, T_host_link = host[name]
         if host_name == name:
@@ -139,6 +136,14 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
                 link.remove(inertial)
             link.insert(0, _inertial(model.inertias[j]))
     return ET.tostring(root, encoding="unicode")
+
+
+def link_hosts(model: pin.Model) -> dict[str, tuple[str | None, pin.SE3]]:
+    """Every URDF link -> (the movable joint carrying it, None for the free flyer; the link's
+    pose in that joint's frame). A link on a movable joint is at identity in it; a link on fixed
+    joints at their composed origins (pinocchio's frame placement)."""
+    return {frame.name: (None if frame.parentJoint == 1 else model.names[frame.parentJoint], frame.placement.copy())
+            for frame in model.frames if frame.type == pin.FrameType.BODY}
 
 
 def _origin(element: ET.Element) -> pin.SE3:

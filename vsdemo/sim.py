@@ -24,7 +24,7 @@ import pybullet
 from .camera import PinholeCamera
 from .config import RunConfig
 from .render import CameraImage, SceneRenderer
-from .robot import Robot
+from .robot import Robot, link_hosts
 from .vision import TARGET_RGBA
 
 
@@ -89,19 +89,10 @@ class Simulation:
     def _frame_links(self, robot: Robot) -> dict[str, tuple[int, pin.SE3]]:
         """Every URDF link -> (the PyBullet link that holds it, its pose in that link's frame).
 
-        A link on a movable joint is a PyBullet link of its own (pose: identity); a fixed joint's
-        child was merged into its parent (robot.simulator_urdf_text): it rides on the link of the movable
-        joint above it, at the fixed pose the URDF gives, which is pinocchio's frame placement in
-        its parent joint (a PyBullet link's frame is its joint's frame, as in pinocchio)."""
-        model = robot.model
-        out = {}
-        for frame in model.frames:
-            if frame.type != pin.FrameType.BODY or frame.parentJoint == 0:
-                continue
-            joint = frame.parentJoint
-            link = -1 if joint == 1 else self.joint_index[model.names[joint]]  # joint 1: the free flyer
-            out[frame.name] = (link, frame.placement.copy())
-        return out
+        A fixed joint's child was merged into the link of the movable joint above it
+        (robot.simulator_urdf_text), whose frame is that joint's frame, as in pinocchio."""
+        return {name: (-1 if joint is None else self.joint_index[joint], T)
+                for name, (joint, T) in link_hosts(robot.model).items()}
 
     # ------------------------------------------------------------------ world
 
