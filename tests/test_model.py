@@ -21,7 +21,7 @@ import pybullet
 import pytest
 
 from vsdemo.config import ConfigError, load_run_config
-from vsdemo.robot import load_robot, process_urdf_text, source_urdf
+from vsdemo.robot import load_robot, process_urdf_text, source_urdf, urdf_origin
 from vsdemo.sim import Simulation
 
 SEED = 7
@@ -143,6 +143,31 @@ def test_all_link_poses_match_at_random_configurations(robot, sim, urdf):
         for (kind, name), pose in poses.items():
             t_err, r_err = se3_error(pose(), data.oMf[robot.model.getFrameId(name)])
             assert t_err <= POSE_TOL and r_err <= POSE_TOL, (kind, name)
+
+
+def test_merged_visuals_keep_their_world_poses(robot, sim, urdf):
+    """Every visual of the processed URDF (meshes, the marker dots) is, in the simulator's merged
+    URDF, at the world pose pinocchio gives it, with its colour: what the camera sees is unchanged."""
+    expected = []  # (mesh file or geometry, rgba, world pose)
+    data = robot.model.createData()
+    q = random_configuration(robot, np.random.default_rng(SEED + 7))
+    sim.reset(q)
+    pin.framesForwardKinematics(robot.model, data, q)
+    for link in urdf.iter("link"):
+        oMl = data.oMf[robot.model.getFrameId(link.get("name"))]
+        for visual in link.findall("visual"):
+            mesh, color = visual.find("geometry/mesh"), visual.find("material/color")
+            key = mesh.get("filename") if mesh is not None else visual.find("geometry")[0].tag
+            rgba = tuple(float(c) for c in color.get("rgba").split()) if color is not None else None
+            expected.append((key, rgba, oMl * urdf_origin(visual)))
+    shapes = pybullet.getVisualShapeData(sim.body, physicsClientId=sim.client)
+    assert len(shapes) == len(expected)
+    geometry = {pybullet.GEOM_SPHERE: "sphere", pybullet.GEOM_BOX: "box", pybullet.GEOM_CYLINDER: "cylinder"}
+    for _, link, geom, _, filename, local_pos, local_orn, rgba in shapes:
+        key = filename.decode() if geom == pybullet.GEOM_MESH else geometry[geom]
+        pose = sim.link_placement(link) * pin.XYZQUATToSE3(np.r_[local_pos, local_orn])
+        errors = [max(se3_error(pose, T)) for k, c, T in expected if k == key and c in (None, tuple(rgba))]
+        assert errors and min(errors) <= POSE_TOL, (key, rgba, min(errors, default=None))
 
 
 def test_simulator_links_carry_the_lumped_inertias(robot, sim):

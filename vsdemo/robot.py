@@ -117,7 +117,7 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
         if host_name == name:
             continue
         for element in link.findall("visual") + link.findall("collision"):
-            _set_origin(element, T_host_link * _origin(element))
+            _set_origin(element, T_host_link * urdf_origin(element))
             links[host_name].append(element)
         root.remove(link)
     for joint in list(root.iter("joint")):
@@ -128,7 +128,7 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
         host_name, T_host_parent = host[parent.get("link")]
         if host_name != parent.get("link"):
             parent.set("link", host_name)
-            _set_origin(joint, T_host_parent * _origin(joint))
+            _set_origin(joint, T_host_parent * urdf_origin(joint))
     for name, link in links.items():
         if host[name][0] == name:
             j = 1 if name == root_link else model.getJointId(child_of[name].get("name"))
@@ -146,7 +146,8 @@ def link_hosts(model: pin.Model) -> dict[str, tuple[str | None, pin.SE3]]:
             for frame in model.frames if frame.type == pin.FrameType.BODY}
 
 
-def _origin(element: ET.Element) -> pin.SE3:
+def urdf_origin(element: ET.Element) -> pin.SE3:
+    """The pose an element's <origin> gives (identity without one; URDF rpy: R = Rz Ry Rx)."""
     origin = element.find("origin")
     if origin is None:
         return pin.SE3.Identity()
