@@ -97,17 +97,19 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
     collisions move there with their origins composed, joints hanging from it are re-parented,
     and each host's inertial becomes the lumped one pinocchio computed from ``text`` (``model``:
     built from it; ``model.inertias[j]`` holds every body rigidly attached to joint j). PyBullet
-    solves a multibody of 32 links instead of 63 for JVRC-1: a physics step costs ~20 % less.
+    solves a multibody of 32 links besides the base instead of 63 for JVRC-1: a physics step costs
+    ~20 % less.
     (PyBullet's own URDF_MERGE_FIXED_LINKS drops the inertial origins it merges, bullet3 PR
-    #4683: the base's CoM moved by 3.5 cm and the robot's by 8 mm.)
+    #4683: the base's CoM moved by 3.5 cm and the robot's by 4 mm at q = 0, 8 mm at a random
+    configuration.)
 
     Frames keep their poses: a host keeps its frame, which is its joint's frame, the one
     pinocchio places the merged link's frame in (:func:`link_hosts`, which Simulation.frame_links
     uses to find the merged links in the simulator).
     """
     root = ET.fromstring(text)
-    links = {link.get("name"): link for link in root.iter("link")}
-    child_of = {joint.find("child").get("link"): joint for joint in root.iter("joint")}
+    links = {link.get("name"): link for link in root.findall("link")}
+    child_of = {joint.find("child").get("link"): joint for joint in root.findall("joint")}
     link_of_joint = {joint.get("name"): link for link, joint in child_of.items()}
     root_link = next(name for name in links if name not in child_of)
     host = {name: (root_link if joint is None else link_of_joint[joint], T)  # (host link, pose in it)
@@ -120,7 +122,7 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
             _set_origin(element, T_host_link * urdf_origin(element))
             links[host_name].append(element)
         root.remove(link)
-    for joint in list(root.iter("joint")):
+    for joint in root.findall("joint"):
         if joint.get("type") == "fixed":
             root.remove(joint)
             continue
