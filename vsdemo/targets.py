@@ -29,16 +29,29 @@ class TargetScript:
     def __init__(self, start_m, moves: list[Move]):
         self.start_m = np.asarray(start_m, dtype=float)
         self.moves = sorted(moves, key=lambda m: m.t_s)
+        self._goals = [np.asarray(m.position_m, dtype=float) for m in self.moves]
+        # A move that has ended puts the target exactly on its goal, whatever came before: the
+        # next query at a later time folds from there (the loop asks every tick, and the soak's
+        # 360 moves made a query at t = 30 min cost 166 µs when every move was folded).
+        self._ended = -1        # index of the last move known to have ended at time _ended_t
+        self._ended_t = -np.inf
 
     def position(self, t: float) -> np.ndarray:
-        p = self.start_m.copy()
-        for move in self.moves:
+        if t < self._ended_t:  # an earlier time than the last query: fold from the start
+            self._ended, self._ended_t = -1, -np.inf
+        first = self._ended
+        p = self.start_m if first < 0 else self._goals[first]
+        for i in range(first + 1, len(self.moves)):
+            move = self.moves[i]
             if t < move.t_s:
                 break
-            goal = np.asarray(move.position_m, dtype=float)
             s = 1.0 if move.duration_s <= 0 else (t - move.t_s) / move.duration_s
-            p = goal if s >= 1.0 else p + min_jerk(s) * (goal - p)  # exactly the goal once reached
-        return p
+            if s >= 1.0:  # exactly the goal once reached
+                p, self._ended = self._goals[i], i
+            else:
+                p = p + min_jerk(s) * (self._goals[i] - p)
+        self._ended_t = max(self._ended_t, t)
+        return p.copy()
 
     def move_times(self) -> list[float]:
         return [m.t_s for m in self.moves]
