@@ -97,11 +97,9 @@ def simulator_urdf_text(text: str, model: pin.Model) -> str:
     collisions move there with their origins composed, joints hanging from it are re-parented,
     and each host's inertial becomes the lumped one pinocchio computed from ``text`` (``model``:
     built from it; ``model.inertias[j]`` holds every body rigidly attached to joint j). PyBullet
-    solves a multibody of 32 links besides the base instead of 63 for JVRC-1: a physics step costs
-    ~20 % less.
-    (PyBullet's own URDF_MERGE_FIXED_LINKS drops the inertial origins it merges, bullet3 PR
-    #4683: the base's CoM moved by 3.5 cm and the robot's by 4 mm at q = 0, 8 mm at a random
-    configuration.)
+    then solves a multibody of 32 links besides the base instead of 63 for JVRC-1: a physics step
+    costs ~20 % less. (PyBullet's own URDF_MERGE_FIXED_LINKS drops the inertial origins it
+    merges, bullet3 PR #4683: the base's CoM moved by 3.5 cm, the robot's by 4-8 mm.)
 
     Frames keep their poses: a host keeps its frame, which is its joint's frame, the one
     pinocchio places the merged link's frame in (:func:`link_hosts`, which Simulation.frame_links
