@@ -27,6 +27,8 @@ SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view. Not what 
 IMAGE_HZ = 12.0           # camera panel
 STATUS_HZ = 5.0           # status text and the gaze error plot
 TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop to apply it
+SLOW_RTF = 0.9            # the loop below this real-time factor ...
+SLOW_ALERT_S = 3.0        # ... for this long (wall clock): the alert says the run is in slow motion
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
 CAST_SHADOWS = True       # the browser's shadow maps (extra render passes per frame)
@@ -71,6 +73,40 @@ def _on_event_loop(callback):
 
     return run
 
+
+def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
+    """The alert above the panels: the most urgent of fall, error, task trouble, slowness (the
+    loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S), notice, pause; a recording's banner."""
+    if s.status == "error":
+        fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
+        text = f"⛔ **{fell}{s.error}**"
+    elif s.status == "building":
+        text = "⏳ **Building the scenario...**"
+    elif s.fell:
+        text = f"⛔ **The robot fell** ({s.fall_reason}, t = {s.t:.2f} s). Press **Reset**."
+    elif s.gaze_state == "not converging":
+        text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
+                "while balance keeps priority (or its gains are too low). Bring the marker back.")
+    elif s.gaze_state == "not visible":
+        text = ("⚠️ **Target not in the camera image**: the gaze task faded out "
+                "(the robot just stands). Bring the marker back.")
+    elif s.hand_state == "not converging":
+        text = ("⚠️ **The hand task is not converging**: its goal is out of the arm's reach (or "
+                "behind a constraint: balance, limits, self-collision keep priority). Move the goal back.")
+    elif s.hand_state == "not visible":
+        text = "⚠️ **The hand marker is not in the camera image**: the hand task faded out."
+    elif slow_for_s >= SLOW_ALERT_S:
+        text = (f"🐢 **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
+                "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion.")
+    elif s.notice:
+        text = f"⚠️ {s.notice}"
+    elif s.status == "paused":
+        text = "⏸ **Paused**"
+    else:
+        text = ""
+    if s.recording:
+        text = f"🔴 **Recording** {s.recording_s:.1f} s into `{s.recording}`\n\n" + text
+    return text
 
 class _FastViserUrdf:
     """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 32 of 63),
@@ -270,6 +306,7 @@ class App:
         gui.add_markdown("#### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "
                          "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
         self.alert = gui.add_markdown("")
+        self._slow_since: float | None = None  # wall time the loop fell below SLOW_RTF (None: it is not)
         gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
         with gui.add_folder("Run"):
             scenarios = available_scenarios()
@@ -654,32 +691,12 @@ class App:
             self._show_gains()
 
     def _update_alert(self, s: Snapshot) -> None:
-        if s.status == "error":
-            fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
-            text = f"⛔ **{fell}{s.error}**"
-        elif s.status == "building":
-            text = "⏳ **Building the scenario...**"
-        elif s.fell:
-            text = f"⛔ **The robot fell** ({s.fall_reason}, t = {s.t:.2f} s). Press **Reset**."
-        elif s.gaze_state == "not converging":
-            text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
-                    "while balance keeps priority (or its gains are too low). Bring the marker back.")
-        elif s.gaze_state == "not visible":
-            text = ("⚠️ **Target not in the camera image**: the gaze task faded out "
-                    "(the robot just stands). Bring the marker back.")
-        elif s.hand_state == "not converging":
-            text = ("⚠️ **The hand task is not converging**: its goal is out of the arm's reach (or "
-                    "behind a constraint: balance, limits, self-collision keep priority). Move the goal back.")
-        elif s.hand_state == "not visible":
-            text = "⚠️ **The hand marker is not in the camera image**: the hand task faded out."
-        elif s.notice:
-            text = f"⚠️ {s.notice}"
-        elif s.status == "paused":
-            text = "⏸ **Paused**"
+        now = time.perf_counter()
+        if s.status == "running" and s.rtf < SLOW_RTF:  # (a NaN rtf, no estimate yet, is not slow)
+            self._slow_since = self._slow_since if self._slow_since is not None else now
         else:
-            text = ""
-        if s.recording:
-            text = f"🔴 **Recording** {s.recording_s:.1f} s into `{s.recording}`\n\n" + text
+            self._slow_since = None
+        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since)
         if self.alert.content != text:
             self.alert.content = text
 

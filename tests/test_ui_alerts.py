@@ -1,0 +1,62 @@
+"""The UI's alert line: which message wins, and the slow-motion notice with its delay."""
+
+import time
+from types import SimpleNamespace
+
+import viser
+
+from vsdemo.config import load_run_config
+from vsdemo.ui import viser_app
+from vsdemo.ui.commands import Commands
+from vsdemo.ui.served import free_port
+from vsdemo.ui.snapshot import Snapshot
+from vsdemo.ui.viser_app import SLOW_ALERT_S, SLOW_RTF, App, alert_text
+
+
+def running(**fields) -> Snapshot:
+    return Snapshot(status="running", **fields)
+
+
+def test_a_loop_slower_than_real_time_says_so_after_the_delay():
+    s = running(rtf=0.82)
+    assert SLOW_RTF > 0.82
+    assert alert_text(s, slow_for_s=SLOW_ALERT_S - 0.1) == ""
+    text = alert_text(s, slow_for_s=SLOW_ALERT_S)
+    assert "Slower than real time" in text and "0.82" in text
+    assert alert_text(running(rtf=1.0)) == ""
+
+
+def test_a_fall_or_a_task_in_trouble_comes_before_slowness():
+    assert "fell" in alert_text(running(rtf=0.5, fell=True, fall_reason="base below 0.5 m"), SLOW_ALERT_S + 1)
+    assert "not converging" in alert_text(running(rtf=0.5, gaze_state="not converging"), SLOW_ALERT_S + 1)
+    assert "Recording" in alert_text(running(rtf=0.5, recording="runs/x", recording_s=2.0), SLOW_ALERT_S + 1)
+    assert "Slower" in alert_text(running(rtf=0.5, recording="runs/x", recording_s=2.0), SLOW_ALERT_S + 1)
+
+
+class _NoSnapshots:
+    commands = Commands()
+
+    @staticmethod
+    def latest():
+        return None
+
+
+def test_the_app_shows_slowness_once_it_has_lasted(monkeypatch):
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        app = App(server, _NoSnapshots(), load_run_config("gaze_occlusion"))
+        clock = [100.0]
+        monkeypatch.setattr(viser_app, "time", SimpleNamespace(perf_counter=lambda: clock[0], sleep=time.sleep))
+        slow = running(rtf=0.8)
+        app._update_alert(slow)
+        assert app.alert.content == ""
+        clock[0] += SLOW_ALERT_S
+        app._update_alert(slow)
+        assert "Slower than real time" in app.alert.content
+        app._update_alert(running(rtf=1.0))
+        assert app.alert.content == ""
+        clock[0] += SLOW_ALERT_S
+        app._update_alert(slow)  # slow again: the delay starts over
+        assert app.alert.content == ""
+    finally:
+        server.stop()
