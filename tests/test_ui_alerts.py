@@ -26,9 +26,10 @@ def test_a_loop_slower_than_real_time_says_so_after_the_delay():
     assert alert_text(running(rtf=1.0)) == ""
 
 
-def test_a_fall_or_a_task_in_trouble_comes_before_slowness():
+def test_a_fall_a_task_in_trouble_or_a_notice_comes_before_slowness():
     assert "fell" in alert_text(running(rtf=0.5, fell=True, fall_reason="base below 0.5 m"), SLOW_ALERT_S + 1)
     assert "not converging" in alert_text(running(rtf=0.5, gaze_state="not converging"), SLOW_ALERT_S + 1)
+    assert "did not build" in alert_text(running(rtf=0.5, notice="fov did not build"), SLOW_ALERT_S + 1)
     assert "Recording" in alert_text(running(rtf=0.5, recording="runs/x", recording_s=2.0), SLOW_ALERT_S + 1)
     assert "Slower" in alert_text(running(rtf=0.5, recording="runs/x", recording_s=2.0), SLOW_ALERT_S + 1)
 

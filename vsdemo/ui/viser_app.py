@@ -75,8 +75,9 @@ def _on_event_loop(callback):
 
 
 def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
-    """The alert above the panels: the most urgent of fall, error, task trouble, slowness (the
-    loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S), notice, pause; a recording's banner."""
+    """The alert above the panels: the most urgent of fall, error, task trouble, notice (the
+    answer to something the user did), slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥
+    SLOW_ALERT_S), pause; a recording's banner."""
     if s.status == "error":
         fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
         text = f"⛔ **{fell}{s.error}**"
@@ -95,11 +96,11 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
                 "behind a constraint: balance, limits, self-collision keep priority). Move the goal back.")
     elif s.hand_state == "not visible":
         text = "⚠️ **The hand marker is not in the camera image**: the hand task faded out."
+    elif s.notice:
+        text = f"⚠️ {s.notice}"
     elif slow_for_s >= SLOW_ALERT_S:
         text = (f"🐢 **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
                 "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion.")
-    elif s.notice:
-        text = f"⚠️ {s.notice}"
     elif s.status == "paused":
         text = "⏸ **Paused**"
     else:
