@@ -109,6 +109,7 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
         text = f"🔴 **Recording** {s.recording_s:.1f} s into `{s.recording}`\n\n" + text
     return text
 
+
 class _FastViserUrdf:
     """ViserUrdf with a cheaper update_cfg: only the frames of movable joints (JVRC-1: 32 of 63),
     their rotations computed for all at once, and a frame is sent only when it moved.
