@@ -42,7 +42,8 @@ def _pose(position, quaternion) -> pin.SE3:
 
 
 def _load(path):
-    """(world poses of every visual and collision shape, sorted; D's frame; the mass matrix)."""
+    """(world poses of every visual and collision shape, sorted; D's frame; the joint-space mass
+    matrix; the number of links besides the base), at ANGLES."""
     c = pybullet.connect(pybullet.DIRECT)
     try:
         body = pybullet.loadURDF(str(path), flags=pybullet.URDF_USE_INERTIA_FROM_FILE, useFixedBase=True,
@@ -63,9 +64,9 @@ def _load(path):
         poses = [frame(s[1], False) * _pose(s[5], s[6]) for s in pybullet.getVisualShapeData(body, physicsClientId=c)]
         poses += [frame(link, True) * _pose(s[5], s[6]) for link in [-1, *index.values()]
                   for s in pybullet.getCollisionShapeData(body, link, physicsClientId=c)]
-        movable = [index[name] for name in ANGLES]  # degrees of freedom in link order
-        M = np.array(pybullet.calculateMassMatrix(body, [ANGLES[n] for n in ANGLES], physicsClientId=c))
-        assert movable == sorted(movable)
+        movable = [index[name] for name in ANGLES]
+        assert movable == sorted(movable)  # ANGLES lists the degrees of freedom in PyBullet's order
+        M = np.array(pybullet.calculateMassMatrix(body, list(ANGLES.values()), physicsClientId=c))
         shapes = sorted(np.round(T.homogeneous[:3].ravel(), 9).tolist() for T in poses)
         return np.array(shapes), frame(index["j2"], False), M, len(index)
     finally:
