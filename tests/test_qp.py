@@ -163,6 +163,36 @@ def test_failed_solve_falls_back_and_is_counted(robot, monkeypatch):
     assert np.all(np.abs(cmd.tau_Nm) <= robot.tau_max)
 
 
+def test_kkt_residuals_certify_the_optimum_and_catch_a_wrong_one():
+    """min ½‖x − 1‖² s.t. x0 + x1 ≤ 1: x* = (0.5, 0.5), the row's multiplier 0.5 (upper bound)."""
+    layout, obj, row = small_layout()
+    p = layout.assemble([obj], [row], [])
+    solution = make_solver("daqp", layout).solve(p)
+    np.testing.assert_allclose(solution.duals, [0.0, 0.0, 0.5], atol=1e-12)
+    assert max(p.kkt_residuals(solution.x, solution.duals)) < 1e-12
+    stationarity, _ = p.kkt_residuals(np.array([0.4, 0.6]), solution.duals)  # feasible, not optimal
+    assert stationarity == pytest.approx(0.1)
+    _, complementarity = p.kkt_residuals(np.array([0.3, 0.3]), np.array([0.0, 0.0, 0.5]))  # row slack
+    assert complementarity == pytest.approx(0.5 * 0.4)
+    _, wrong_sign = p.kkt_residuals(solution.x, np.array([0.0, 0.0, -0.5]))  # presses on l = −INF
+    assert wrong_sign > 1e10
+
+
+def test_daqp_duals_certify_the_controller_qp(robot):
+    """On the whole-body QP (a perturbed standing state), DAQP's solution and multipliers meet
+    the optimality conditions: what the solver benchmark's "exact" reference rests on."""
+    ctrl, q0 = make_controller(robot)
+    q, v = perturbed_state(robot, q0, 5)
+    ctrl.update_model(q, v)
+    p = ctrl.build_problem()
+    solution = ctrl.solver.solve(p)
+    assert solution.duals is not None and solution.duals.shape == (p.n + len(p.l),)
+    assert p.violation(solution.x) < 1e-8
+    stationarity, complementarity = p.kkt_residuals(solution.x, solution.duals)
+    assert stationarity < 1e-8 and complementarity < 1e-8
+    assert np.count_nonzero(solution.duals) >= 18  # the equality rows at least
+
+
 def test_daqp_eliminates_trailing_fixed_variables_exactly():
     """x = [a, b, s] with s fixed by its bounds (lb = ub, a hard slack): DAQP gets the problem
     on (a, b) only; the answer equals the one with s held by an equality row instead."""
@@ -185,6 +215,7 @@ def test_daqp_eliminates_trailing_fixed_variables_exactly():
     x_ref = make_solver("daqp", by_row).solve(q).x
     assert x[2] == 0.7
     np.testing.assert_allclose(x, x_ref, atol=1e-12)
+    assert make_solver("daqp", fixed).solve(p).duals is None  # s's multiplier was not computed
     assert row[0] @ x == pytest.approx(-3.0)  # the row acts, through the eliminated s
 
 

@@ -92,6 +92,20 @@ class QPProblem:
             )
         )
 
+    def kkt_residuals(self, x: np.ndarray, duals: np.ndarray) -> tuple[float, float]:
+        """How far (x, duals) is from the optimality conditions of this QP, as largest entries:
+        stationarity ‖H x + g + λ_b + Aᵀ λ_r‖∞ and complementarity max |λᵢ| · (distance of
+        constraint i to the bound its multiplier's sign presses on: λᵢ > 0 the upper, λᵢ < 0
+        the lower). With x feasible (:meth:`violation`), both 0 means x is the exact optimum.
+        ``duals``: (n + m,) multipliers of the simple bounds then the rows (DAQP's convention)."""
+        n = self.n
+        lam_b, lam_r = duals[:n], duals[n:]
+        stationarity = self.H @ x + self.g + lam_b + self.A.T @ lam_r
+        value = np.concatenate([x, self.A @ x])
+        lower, upper = np.concatenate([self.lb, self.l]), np.concatenate([self.ub, self.u])
+        gap = np.where(duals > 0, upper - value, np.where(duals < 0, value - lower, 0.0))
+        return float(np.max(np.abs(stationarity))), float(np.max(np.abs(duals * gap), initial=0.0))
+
 
 class QPLayout:
     """Fixed rows of the problem: the constraint names and sizes given at set-up, in order.
@@ -177,6 +191,7 @@ class Solution:
     x: np.ndarray
     solve_time_s: float
     iterations: int
+    duals: np.ndarray | None = None  # multipliers of bounds then rows (QPProblem.kkt_residuals), if known
 
 
 class DaqpSolver:
@@ -228,7 +243,9 @@ class DaqpSolver:
             raise NoSolution(f"daqp exitflag {exitflag}")
         x_full = np.empty(n)
         x_full[:k], x_full[k:] = x, p.lb[k:]
-        return Solution(x_full, elapsed, int(info.get("iterations", 0)))
+        # the multipliers of the whole problem only when no variable was eliminated
+        duals = np.asarray(info["lam"], dtype=float) if k == n and "lam" in info else None
+        return Solution(x_full, elapsed, int(info.get("iterations", 0)), duals)
 
 
 class OsqpSolver:
