@@ -1,9 +1,10 @@
 """Benchmark: figures, not pass/fail. ``python -m vsdemo.bench [--quick] [--json FILE]``
 
 Sections (all in one process and one run, so ratios compare like with like):
-- tick:     controller tick (model update, QP assembly, solve) median and p99 on ``stand`` and on
-            ``gaze_occlusion`` (every visual task and constraint of it on: IBVS gaze, occlusion,
-            self-collision; camera in the loop), and the headless real-time factor of each loop;
+- tick:     controller tick (model update, QP assembly, solve) median and p99 on ``stand``, ``gaze``
+            (IBVS gaze, camera in the loop) and ``gaze_occlusion`` (every visual task and
+            constraint of it on: IBVS gaze, occlusion, self-collision; camera in the loop), and
+            the headless real-time factor of each loop;
 - solvers:  DAQP vs OSQP on the same recorded states of a ``push`` run: solve time median/p99,
             distance of q̈ to the exact (DAQP) optimum, failures;
 - balance:  both command interfaces: CoM error and foot slip standing, and the largest push
@@ -15,15 +16,18 @@ Sections (all in one process and one run, so ratios compare like with like):
             it needs the test requirements and Debian's chromium).
 
 ``--json FILE`` keys: ``tick`` {``tick_ms``, ``model_ms``, ``assembly_ms``, ``solve_ms`` (each
-{``median``, ``p99``}, ``stand``), ``gaze_occlusion`` {the same four}, ``realtime_factor``};
-``solvers``, ``balance``, ``tsid``, ``ui`` (per section); and at the top level ``tick_ms`` (``stand``),
-``ratio_vs_tsid`` and ``realtime_factor`` {scenario: value}.
+{``median``, ``p99``}, ``stand``), ``gaze`` and ``gaze_occlusion`` {the same four},
+``realtime_factor``}; ``solvers``, ``balance``, ``tsid``, ``ui`` (per section); and at the top
+level ``tick_ms`` (``gaze_occlusion``'s, the tick of the p99 goal), ``ratio_vs_tsid``,
+``realtime_factor`` {scenario: value} and ``peak_memory_mb`` (this process's peak resident
+memory over the run).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import time
 
@@ -36,6 +40,8 @@ from .loop import ClosedLoop
 from .qp import NoSolution, make_solver
 
 SUBSTEPS = {"torque": 1, "position": 5}
+SECTIONS = ("tick", "solvers", "balance", "tsid", "ui")
+DEFAULT_SECTIONS = SECTIONS[:4]  # ui needs the test requirements and Debian's chromium
 
 
 def _stats_ms(seconds) -> dict:
@@ -63,11 +69,21 @@ def tick_split(scenario: str, duration_s: float) -> tuple[dict, float]:
     return split, loop.t / wall
 
 
+VISUAL_SCENARIOS = ("gaze", "gaze_occlusion")  # camera in the loop (320x240, 30 Hz, serial)
+
+
 def bench_tick(duration_s: float, visual_duration_s: float) -> dict:
     out, rtf_stand = tick_split("stand", duration_s)
-    out["gaze_occlusion"], rtf_visual = tick_split("gaze_occlusion", visual_duration_s)
-    out["realtime_factor"] = {"stand": rtf_stand, "gaze_occlusion": rtf_visual}
+    out["realtime_factor"] = {"stand": rtf_stand}
+    for scenario in VISUAL_SCENARIOS:
+        out[scenario], out["realtime_factor"][scenario] = tick_split(scenario, visual_duration_s)
     return out
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process so far [MB] (the default sections run every loop
+    in this process: serial camera, no render process)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
 
 
 def bench_solvers(duration_s: float) -> dict:
@@ -90,7 +106,7 @@ def bench_solvers(duration_s: float) -> dict:
         "osqp": make_solver("osqp", ctrl.layout, scale=scale, eps=cfg.controller.osqp_eps),
         "osqp_unscaled": make_solver("osqp", ctrl.layout, scale=None, eps=cfg.controller.osqp_eps),
     }
-    results = {name: {"times": [], "err": [], "viol": [], "failures": 0} for name in candidates}
+    results = {name: {"times": [], "err": [], "viol": [], "kkt": [], "failures": 0} for name in candidates}
     for q, v in states:
         ctrl.update_model(q, v)
         problem = ctrl.build_problem()
@@ -99,18 +115,23 @@ def bench_solvers(duration_s: float) -> dict:
             r = results[name]
             t0 = time.perf_counter()
             try:
-                x = solver.solve(problem).x
+                solution = solver.solve(problem)
             except NoSolution:
                 r["failures"] += 1
                 continue
             r["times"].append(time.perf_counter() - t0)
+            x = solution.x
             r["err"].append(np.max(np.abs(x[ctrl.qdd_cols] - x_exact[ctrl.qdd_cols])))
             r["viol"].append(problem.violation(x))
+            if solution.duals is not None:  # an optimality certificate (DAQP's multipliers)
+                r["kkt"].append(problem.kkt_residuals(x, solution.duals))
     return {
         name: {
             "solve_ms": _stats_ms(r["times"]) if r["times"] else None,
             "max_qdd_error_vs_exact": float(np.max(r["err"])) if r["err"] else None,
             "max_constraint_violation": float(np.max(r["viol"])) if r["viol"] else None,
+            # largest stationarity and complementarity residuals (QPProblem.kkt_residuals)
+            "max_kkt_residuals": np.max(r["kkt"], axis=0).tolist() if r["kkt"] else None,
             "failures": r["failures"],
             "problems": len(states),
         }
@@ -152,33 +173,41 @@ def bench_balance(forces_N: list[float]) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vsdemo.bench", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="shorter runs (a smoke check of the bench itself)")
-    p.add_argument("--sections", default="tick,solvers,balance,tsid", help="comma-separated sections to run")
+    p.add_argument("--sections", default=",".join(DEFAULT_SECTIONS),
+                   help=f"comma-separated sections to run, of: {', '.join(SECTIONS)} (default: %(default)s)")
     p.add_argument("--json", help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     sections = args.sections.split(",")
+    unknown = [name for name in sections if name not in SECTIONS]
+    if unknown:
+        p.error(f"unknown section(s) {', '.join(unknown)}; the sections are: {', '.join(SECTIONS)}")
     quick = args.quick
     report: dict = {}
     if "tick" in sections:
         report["tick"] = bench_tick(2.0 if quick else 10.0, 2.0 if quick else 12.0)
         t = report["tick"]
-        for label, split in (("stand", t), ("gaze_occlusion", t["gaze_occlusion"])):
+        for label, split in (("stand", t), *((name, t[name]) for name in VISUAL_SCENARIOS)):
             print(f"controller tick     {label}: median {split['tick_ms']['median']:.3f} ms   "
                   f"p99 {split['tick_ms']['p99']:.3f} ms")
             for part in ("model", "assembly", "solve"):
                 print(f"  {part:<17} median {split[part + '_ms']['median']:.3f} ms   "
                       f"p99 {split[part + '_ms']['p99']:.3f} ms")
-        print(f"real-time factor    stand (headless, torque, no camera): {t['realtime_factor']['stand']:.2f}; "
-              f"gaze_occlusion (camera in the loop): {t['realtime_factor']['gaze_occlusion']:.2f}")
+        rtf = t["realtime_factor"]
+        print(f"real-time factor    stand (headless, torque, no camera): {rtf['stand']:.2f}; camera in the loop: "
+              + ", ".join(f"{name} {rtf[name]:.2f}" for name in VISUAL_SCENARIOS))
     if "solvers" in sections:
         report["solvers"] = bench_solvers(1.0 if quick else 6.0)
-        print("solver          solve median   p99      max |q̈ − exact|   max violation   failures")
+        print("solver          solve median   p99      max |q̈ − exact|   max violation   failures   "
+              "max KKT residuals (stationarity, complementarity)")
         for name, r in report["solvers"].items():
             if r["solve_ms"] is None:
                 print(f"{name:<15} all {r['failures']} failed")
                 continue
+            kkt = r["max_kkt_residuals"]
             print(f"{name:<15} {r['solve_ms']['median']:8.3f} ms {r['solve_ms']['p99']:7.3f} ms   "
                   f"{r['max_qdd_error_vs_exact']:12.2e}   {r['max_constraint_violation']:12.2e}   "
-                  f"{r['failures']}/{r['problems']}")
+                  f"{r['failures']}/{r['problems']}   "
+                  + (f"{kkt[0]:.1e}, {kkt[1]:.1e}" if kkt else "(no multipliers)"))
     if "balance" in sections:
         forces = [60.0, 150.0] if quick else [60.0, 100.0, 150.0, 200.0, 250.0, 300.0, 400.0]
         report["balance"] = bench_balance(forces)
@@ -211,8 +240,10 @@ def main(argv=None) -> int:
 
         report["ui"] = bench_ui(window_s=8.0 if quick else 20.0)
         print_ui(report["ui"])
+    report["peak_memory_mb"] = peak_memory_mb()
+    print(f"peak memory (RSS)   {report['peak_memory_mb']:.0f} MB")
     report["ratio_vs_tsid"] = report.get("tsid", {}).get("ratio_vs_tsid")
-    report["tick_ms"] = report.get("tick", {}).get("tick_ms")
+    report["tick_ms"] = report.get("tick", {}).get("gaze_occlusion", {}).get("tick_ms")  # the p99 goal's
     report["realtime_factor"] = report.get("tick", {}).get("realtime_factor")
     if args.json:
         with open(args.json, "w") as f:
