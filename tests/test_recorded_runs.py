@@ -60,6 +60,11 @@ def test_full_runs_pass_their_own_success_criteria(scenario, duration, command):
     extra = ("camera.width_px=160", "camera.height_px=120", "gaze.use_Le_dot=true") if scenario == "gaze" else ()
     s = run_scenario(scenario, command, duration, *extra)
     assert s["success"]["passed"], s["success"]["failures"]
+    if scenario != "stand":  # the serial camera: every image used in the tick it was taken
+        assert s["camera"]["pipeline"] == "serial" and s["camera"]["frames"] >= 30 * duration - 1
+        assert s["camera"]["image_age_ms"] == {"median": 0.0, "max": 0.0}
+    else:
+        assert "camera" not in s
 
 
 def test_video_outputs(tmp_path):
@@ -162,7 +167,8 @@ def test_sigint_finishes_summary_and_figures(tmp_path):
 
 def test_lockstep_pipeline_is_deterministic_and_converges(tmp_path):
     """The second-process renderer (camera.pipeline=lockstep): frame k is used when frame k+1
-    is taken, so runs stay reproducible bit for bit, and the gaze still converges."""
+    is taken, so runs stay reproducible bit for bit, the latency is explicit (each image's age
+    when used: the 5 ms ticks between two 30 Hz frames), and the gaze still converges."""
     logs = []
     for name in ("a", "b"):
         cfg = load_run_config("gaze", assignments=["duration_s=3.0", "camera.width_px=160", "camera.height_px=120",
@@ -175,3 +181,8 @@ def test_lockstep_pipeline_is_deterministic_and_converges(tmp_path):
     assert summary["tasks"]["gaze"]["time_to_converge_s"][0] < 3.0
     for k in ("q", "tasks.gaze.error", "features.target.px"):
         assert np.array_equal(logs[0][k], logs[1][k], equal_nan=True), k
+    log = logs[0]
+    t_frames, age_ms = log["t"][log["camera.frame"]], log["camera.image_age_ms"][log["camera.frame"]]
+    assert np.all(np.isnan(log["camera.image_age_ms"][~log["camera.frame"]]))
+    np.testing.assert_allclose(age_ms[1:], np.diff(t_frames) * 1e3, atol=1e-9)  # taken one frame before
+    assert set(np.round(age_ms, 6)) <= {30.0, 35.0} and summary["camera"]["image_age_ms"]["max"] == pytest.approx(35.0)

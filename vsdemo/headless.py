@@ -76,9 +76,20 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
     }
     if log:
         summary.update(balance_metrics(log))
+        summary.update(camera_metrics(cfg, log))
         summary.update(scenario_class(cfg).metrics(log, cfg))
     summary["final_joint_angles_rad"] = run.get("final_joint_angles_rad", {})
     return summary
+
+
+def camera_metrics(cfg: RunConfig, log: dict) -> dict:
+    """The camera's frames and their latency (age when processed), if the run had a camera."""
+    frames = log.get("camera.frame")
+    if frames is None or not np.any(frames):
+        return {}
+    age = log["camera.image_age_ms"][frames]
+    return {"camera": {"pipeline": cfg.camera.pipeline, "frames": int(np.count_nonzero(frames)),
+                       "image_age_ms": {"median": float(np.median(age)), "max": float(np.max(age))}}}
 
 
 def _timing_fields(loop: ClosedLoop) -> dict:

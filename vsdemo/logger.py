@@ -22,6 +22,9 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
     forces_N                    (3·n_points,) contact forces [N], world, x y z per point
     qp.ok                       bool, the QP solved (False: the fallback command was used)
     qp.solve_ms, tick_ms        solve time / whole controller tick [ms]
+    camera.frame                bool, a camera image was processed this tick
+    camera.image_age_ms         how old that image was when processed [ms]: 0 with the serial
+                                camera, one camera period with lockstep; NaN without a frame
     tasks.<name>.error          task error, task-dependent dim (gaze: (2,) normalized image
                                 units e_x, e_y; hand: (6,) translation [m] then theta-u [rad])
     tasks.<name>.weight         the task's weight in the QP (eq. 33)

@@ -149,6 +149,7 @@ class ClosedLoop:
         self.last_command: Command | None = None
         self.wall_time_s = 0.0
         self.camera_frame_this_tick = False
+        self.camera_image_age_s = math.nan  # age of the image processed this tick (the latency)
         self._build_vision()
         self.renderer = None
         if self.perception is not None and cfg.camera.pipeline == "lockstep":
@@ -307,7 +308,7 @@ class ClosedLoop:
         if self.renderer is None:
             image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
             p.process(image, self.t, T_world_camera_model, T_world_hand_model)
-            self.camera_frame_this_tick = True
+            self.camera_frame_this_tick, self.camera_image_age_s = True, 0.0
             return
         from .render_process import read_render_state
 
@@ -323,7 +324,7 @@ class ClosedLoop:
             p.process(self.renderer.result(frame), t, T_cam, T_hand)
             for v_camera in self._twists_since:  # bring the frame's estimate to the present
                 p.between_frames(v_camera)
-            self.camera_frame_this_tick = True
+            self.camera_frame_this_tick, self.camera_image_age_s = True, self.t - t
         self._twists_since = []
 
     def _frame_due(self) -> bool:
@@ -337,7 +338,7 @@ class ClosedLoop:
         s = self.controller.state  # already updated for this tick
         T_world_camera_model = s.placement(self.robot.camera_frame_id)
         T_world_hand_model = s.placement(self.hand_frame_id) if self.hand is not None else None
-        self.camera_frame_this_tick = False
+        self.camera_frame_this_tick, self.camera_image_age_s = False, math.nan
         if self.perception is not None:
             if self._frame_due():
                 self._take_frame(T_world_camera_model, T_world_hand_model)

@@ -15,6 +15,9 @@
     min_support_margin_m float smallest distance of the CoM's ground projection inside the
                                support polygon (negative: outside)
     max_com_error_m     float  largest distance of the true CoM from its start
+    camera              {pipeline, frames, image_age_ms {median, max}} (runs with a camera): the
+                               latency of the images the controller used (0 serial, one camera
+                               period lockstep)
     tasks.<task>.*      per-task metrics (added by the visual tasks)
     constraints.<name>.* per-constraint metrics (added by the visibility constraints)
     success             {passed: bool, failures: [str]}: the scenario's own success criteria
@@ -126,6 +129,7 @@ class Recorder:
             "truth.support_margin_m": mon.support_margin_m,
             "truth.fell": mon.fall.fell,
             "camera.frame": bool(loop.camera_frame_this_tick),
+            "camera.image_age_ms": loop.camera_image_age_s * 1e3,
         }
         row.update(self.scenario.row())
         t = loop.t - loop.dt
