@@ -22,8 +22,10 @@ from .runner import config_toggles
 from .snapshot import Snapshot
 
 SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view. Not what a browser's drawing costs:
-                          # viser's canvas redraws every animation frame (a headless software-WebGL
-                          # Chromium took 1.05 cores at 10 and at 20 Hz, shadows on or off)
+                          # viser's client draws continuously for 250 ms after each scene message, so
+                          # at any rate above 4 Hz it draws every animation frame (a headless
+                          # software-WebGL Chromium took 1.05 cores at 10 and at 20 Hz, shadows on
+                          # or off; 0.22 with the run paused)
 IMAGE_HZ = 12.0           # camera panel
 STATUS_HZ = 5.0           # status text and the gaze error plot
 TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop to apply it
