@@ -165,6 +165,16 @@ def test_sigint_finishes_summary_and_figures(tmp_path):
     assert len(read_log(out / "log")["t"]) == round(s["sim_time_s"] / 0.005)
 
 
+def test_camera_metrics_of_a_log_recorded_before_the_image_age_column():
+    """``report DIR`` on an older run: the frames are counted, no latency is made up."""
+    from vsdemo.headless import camera_metrics
+
+    cfg = load_run_config("gaze")
+    frames = np.array([True, False, True])
+    assert camera_metrics(cfg, {"camera.frame": frames}) == {"camera": {"pipeline": "serial", "frames": 2}}
+    assert camera_metrics(cfg, {"camera.frame": np.zeros(3, bool)}) == {}
+
+
 def test_lockstep_pipeline_is_deterministic_and_converges(tmp_path):
     """The second-process renderer (camera.pipeline=lockstep): frame k is used when frame k+1
     is taken, so runs stay reproducible bit for bit, the latency is explicit (each image's age

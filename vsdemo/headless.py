@@ -83,13 +83,16 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
 
 
 def camera_metrics(cfg: RunConfig, log: dict) -> dict:
-    """The camera's frames and their latency (age when processed), if the run had a camera."""
+    """The camera frames processed and their latency (age when processed), if there were any
+    (logs recorded before the age column was added give the frames only)."""
     frames = log.get("camera.frame")
     if frames is None or not np.any(frames):
         return {}
-    age = log["camera.image_age_ms"][frames]
-    return {"camera": {"pipeline": cfg.camera.pipeline, "frames": int(np.count_nonzero(frames)),
-                       "image_age_ms": {"median": float(np.median(age)), "max": float(np.max(age))}}}
+    camera = {"pipeline": cfg.camera.pipeline, "frames": int(np.count_nonzero(frames))}
+    if "camera.image_age_ms" in log:
+        age = log["camera.image_age_ms"][frames]
+        camera["image_age_ms"] = {"median": float(np.median(age)), "max": float(np.max(age))}
+    return {"camera": camera}
 
 
 def _timing_fields(loop: ClosedLoop) -> dict:
