@@ -24,7 +24,8 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
     qp.solve_ms, tick_ms        solve time / whole controller tick [ms]
     camera.frame                bool, a camera image was processed this tick
     camera.image_age_ms         how old that image was when processed [ms]: 0 with the serial
-                                camera, one camera period with lockstep; NaN without a frame
+                                camera; with lockstep the time since the previous frame (30 or
+                                35 ms: whole 5 ms ticks between 30 Hz frames); NaN without a frame
     tasks.<name>.error          task error, task-dependent dim (gaze: (2,) normalized image
                                 units e_x, e_y; hand: (6,) translation [m] then theta-u [rad])
     tasks.<name>.weight         the task's weight in the QP (eq. 33)

@@ -15,9 +15,9 @@
     min_support_margin_m float smallest distance of the CoM's ground projection inside the
                                support polygon (negative: outside)
     max_com_error_m     float  largest distance of the true CoM from its start
-    camera              {pipeline, frames, image_age_ms {median, max}} (runs with a camera): the
-                               latency of the images the controller used (0 serial, one camera
-                               period lockstep)
+    camera              {pipeline, frames, image_age_ms {median, max}} (runs that processed camera
+                               frames): the latency of the images the controller used (0 serial;
+                               lockstep 30 or 35 ms, the 5 ms ticks since the previous frame)
     tasks.<task>.*      per-task metrics (added by the visual tasks)
     constraints.<name>.* per-constraint metrics (added by the visibility constraints)
     success             {passed: bool, failures: [str]}: the scenario's own success criteria
