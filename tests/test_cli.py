@@ -102,3 +102,12 @@ def test_overwrite_replaces_a_previous_run_and_nothing_else(tmp_path):
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(0.2)
     assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_bench_refuses_an_unknown_section(capsys):
+    from vsdemo.bench import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--sections", "tick,sovlers"])
+    assert exit_info.value.code == 2
+    assert "unknown section(s) sovlers; the sections are: tick, solvers, balance, tsid, ui" in capsys.readouterr().err

@@ -130,8 +130,8 @@ def bench_solvers(duration_s: float) -> dict:
             "solve_ms": _stats_ms(r["times"]) if r["times"] else None,
             "max_qdd_error_vs_exact": float(np.max(r["err"])) if r["err"] else None,
             "max_constraint_violation": float(np.max(r["viol"])) if r["viol"] else None,
-            # largest stationarity and complementarity residuals (QPProblem.kkt_residuals)
-            "max_kkt_residuals": np.max(r["kkt"], axis=0).tolist() if r["kkt"] else None,
+            "max_kkt_residuals": (dict(zip(("stationarity", "complementarity"), np.max(r["kkt"], axis=0).tolist()))
+                                  if r["kkt"] else None),  # QPProblem.kkt_residuals
             "failures": r["failures"],
             "problems": len(states),
         }
@@ -207,7 +207,7 @@ def main(argv=None) -> int:
             print(f"{name:<15} {r['solve_ms']['median']:8.3f} ms {r['solve_ms']['p99']:7.3f} ms   "
                   f"{r['max_qdd_error_vs_exact']:12.2e}   {r['max_constraint_violation']:12.2e}   "
                   f"{r['failures']}/{r['problems']}   "
-                  + (f"{kkt[0]:.1e}, {kkt[1]:.1e}" if kkt else "(no multipliers)"))
+                  + (f"{kkt['stationarity']:.1e}, {kkt['complementarity']:.1e}" if kkt else "(no multipliers)"))
     if "balance" in sections:
         forces = [60.0, 150.0] if quick else [60.0, 100.0, 150.0, 200.0, 250.0, 300.0, 400.0]
         report["balance"] = bench_balance(forces)
