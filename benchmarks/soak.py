@@ -32,7 +32,7 @@ def rss_mb(pid: int | str = "self") -> float:
     try:
         with open(f"/proc/{pid}/statm") as f:
             return int(f.read().split()[1]) * resource.getpagesize() / 2**20
-    except (FileNotFoundError, TypeError):
+    except FileNotFoundError:
         return 0.0
 
 
@@ -76,18 +76,15 @@ def main() -> int:
             print(json.dumps(row), flush=True)
     wall = time.perf_counter() - wall0
     loop.close()
-    if not rows:
-        print("the run ended before its first row")
-        return 1
-    first, last = rows[0], rows[-1]  # memory from the end of minute 1: after the warm-up
+    first, last = (rows[0], rows[-1]) if rows else ({}, {})  # memory from the end of minute 1: after the warm-up
 
     def growth(key):
-        return 100.0 * (last[key] / first[key] - 1.0) if first[key] else None
+        return 100.0 * (last[key] / first[key] - 1.0) if first.get(key) else None
 
-    summary = {"minutes": last["minute"], "fell": loop.monitor.fall.fell, "qp_failures": last["qp_failures"],
-               "realtime_factor": loop.t / wall, "start": first, "end": last,
-               "rss_growth_percent": growth("rss_mb"),
-               "render_rss_growth_percent": growth("render_rss_mb") if render_pid else None}
+    summary = {"minutes": loop.t / 60.0, "fell": loop.monitor.fall.fell,
+               "qp_failures": loop.controller.stats.qp_failures, "realtime_factor": loop.t / wall,
+               "start": first, "end": last, "rss_growth_percent": growth("rss_mb"),
+               "render_rss_growth_percent": growth("render_rss_mb")}
     print(json.dumps(summary, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": summary, "minutes": rows}, indent=2))
