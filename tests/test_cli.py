@@ -111,3 +111,17 @@ def test_bench_refuses_an_unknown_section(capsys):
         main(["--sections", "tick,sovlers"])
     assert exit_info.value.code == 2
     assert "unknown section(s) sovlers; the sections are: tick, solvers, balance, tsid, ui" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["abc"], "WINDOW_S must be a positive number of seconds, got 'abc'"),
+    (["0"], "WINDOW_S must be a positive number of seconds, got '0'"),
+    (["5", "nosuch"], "unknown scenario 'nosuch'"),
+    (["5", "gaze", "sim.physics_substeps=x"], "sim.physics_substeps: must be an integer, got 'x'"),
+])
+def test_bench_ui_bad_input_is_one_line_before_any_browser(capsys, argv, message):
+    from vsdemo.bench_ui import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1

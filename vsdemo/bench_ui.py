@@ -6,11 +6,19 @@ pages of Debian's headless Chromium (software WebGL, on the same 2 cores as ever
 on a real desk the browser has its own GPU). Per window: the loop's real-time factor, deadline
 misses (ticks that ended after their 5 ms deadline) per simulated second and as a share of the
 ticks, slips (backlogs over 0.2 s dropped), the tick p99 (loop tick: physics, camera,
-controller) and the lag p99 (how late a tick ends). Needs Playwright and /usr/bin/chromium (the test requirements); skipped otherwise.
+controller) and the lag p99 (how late a tick ends). Needs Playwright and /usr/bin/chromium (the
+test requirements); skipped otherwise.
+
+    python -m vsdemo.bench_ui [WINDOW_S [SCENARIO [FIELD=VALUE ...]]]
+
+runs it alone, for any scenario and config overrides (``camera.pipeline=...`` among them: that
+pipeline only).
 """
 
 from __future__ import annotations
 
+import math
+import sys
 import time
 
 import numpy as np
@@ -38,7 +46,8 @@ def _window(app, seconds: float) -> dict:
 
 
 def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
-             pipelines: tuple[str, ...] = ("serial", "lockstep")) -> dict:
+             pipelines: tuple[str, ...] = ("serial", "lockstep"), assignments: tuple[str, ...] = ()) -> dict:
+    """``assignments``: config overrides as ``--set`` takes them (e.g. ``sim.physics_substeps=3``)."""
     from .ui.served import ServedUI, chromium_missing, launch_chromium, wait_for
 
     missing = chromium_missing()
@@ -46,9 +55,9 @@ def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
         return {"skipped": missing}
     from playwright.sync_api import sync_playwright
 
-    out = {"scenario": scenario, "window_s": window_s}
+    out = {"scenario": scenario, "window_s": window_s, "assignments": list(assignments)}
     for pipeline in pipelines:
-        ui = ServedUI(load_run_config(scenario, assignments=[f"camera.pipeline={pipeline}"]))
+        ui = ServedUI(load_run_config(scenario, assignments=[*assignments, f"camera.pipeline={pipeline}"]))
         try:
             wait_for(lambda: (s := ui.snapshot()) is not None and s.status == "running" and s.t > 3.0,
                      120, "the loop to run")
@@ -72,7 +81,8 @@ def print_ui(r: dict) -> None:
     if "skipped" in r:
         print(f"ui: skipped: {r['skipped']}")
         return
-    print(f"ui ({r['scenario']}, {r['window_s']:.0f} s windows, Chromium clients on the same cores):")
+    extra = "".join(f", {a}" for a in r.get("assignments", ()))
+    print(f"ui ({r['scenario']}{extra}, {r['window_s']:.0f} s windows, Chromium clients on the same cores):")
     for pipeline in ("serial", "lockstep"):
         for clients, w in r.get(pipeline, {}).items():
             print(f"  {pipeline:8s} {clients:9s}: RTF {w['realtime_factor']:.2f}  misses "
@@ -80,12 +90,34 @@ def print_ui(r: dict) -> None:
                   f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms  lag p99 {w['lag_ms_p99']:.1f} ms")
 
 
-if __name__ == "__main__":
+def main(argv: list[str]) -> int:
+    """python -m vsdemo.bench_ui [WINDOW_S [SCENARIO [FIELD=VALUE ...]]]
+    (camera.pipeline=serial or =lockstep among the assignments: that pipeline only)"""
     import json
-    import sys
 
-    # python -m vsdemo.bench_ui [WINDOW_S [SCENARIO]]
-    window_s = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
-    result = bench_ui(sys.argv[2] if len(sys.argv) > 2 else "gaze_occlusion", window_s)
+    from .config import ConfigError
+
+    scenario = argv[1] if len(argv) > 1 else "gaze_occlusion"
+    assignments = tuple(argv[2:])
+    try:
+        window_s = float(argv[0]) if argv else 20.0
+    except ValueError:
+        window_s = math.nan
+    if not window_s > 0:
+        print(f"error: WINDOW_S must be a positive number of seconds, got {argv[0]!r}", file=sys.stderr)
+        return 2
+    try:
+        load_run_config(scenario, assignments=list(assignments))  # bad input: one line, before any browser
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    chosen = [a.split("=", 1)[1] for a in assignments if a.startswith("camera.pipeline=")]
+    result = bench_ui(scenario, window_s, pipelines=tuple(chosen[-1:]) or ("serial", "lockstep"),
+                      assignments=tuple(a for a in assignments if not a.startswith("camera.pipeline=")))
     print_ui(result)
     print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
