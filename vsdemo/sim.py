@@ -135,9 +135,9 @@ class Simulation:
     def _query(self, key, compute):
         """A PyBullet query of the current physics state, asked once: the force sensors and the
         balance monitor read the same ground contacts three times a tick, and the true CoM and
-        the feet's and camera's frames come from one forward-kinematics pass (one pass for all
-        links, then a single link's, took the monitor 188 → 173 µs a tick on gaze_occlusion,
-        logs bitwise the same). Forgotten at every step and reset."""
+        the feet's and camera's frames come from one forward-kinematics pass (it was one pass for
+        the CoM and one per link frame asked: the monitor took 188 µs a tick on gaze_occlusion,
+        now 173, logs bitwise the same). Forgotten at every step and reset."""
         value = self._queries.get(key)
         if value is None:
             value = self._queries[key] = compute()
