@@ -125,3 +125,23 @@ def test_bench_ui_bad_input_is_one_line_before_any_browser(capsys, argv, message
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_bench_json_has_the_keys_the_performance_issue_asks(tmp_path, capsys):
+    """``--json``: ratio_vs_tsid (null when TSID is not built), tick_ms {median, p99} of the
+    gaze_occlusion tick, realtime_factor per scenario, peak memory (a short --quick run)."""
+    from vsdemo.bench import main
+
+    out = tmp_path / "bench.json"
+    assert main(["--quick", "--sections", "tick,tsid", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert set(r["tick_ms"]) == {"median", "p99"} and 0 < r["tick_ms"]["median"] <= r["tick_ms"]["p99"]
+    assert r["tick_ms"] == r["tick"]["gaze_occlusion"]["tick_ms"]
+    assert set(r["realtime_factor"]) == {"stand", "gaze", "gaze_occlusion"}
+    assert all(v > 0 for v in r["realtime_factor"].values())
+    assert r["peak_memory_mb"] > 50
+    if "skipped" in r["tsid"]:  # TSID is a benchmark-only build (benchmarks/build_tsid.sh)
+        assert r["ratio_vs_tsid"] is None
+    else:
+        assert r["ratio_vs_tsid"] == pytest.approx(r["tsid"]["ours_ms"]["median"] / r["tsid"]["tsid_ms"]["median"])
+    assert "controller tick     gaze_occlusion" in capsys.readouterr().out
