@@ -6,7 +6,8 @@ Sections (all in one process and one run, so ratios compare like with like):
             constraint of it on: IBVS gaze, occlusion, self-collision; camera in the loop), and
             the headless real-time factor of each loop;
 - solvers:  DAQP vs OSQP on the same recorded states of a ``push`` run: solve time median/p99,
-            distance of q̈ to the exact (DAQP) optimum, failures;
+            distance of q̈ to the exact (DAQP) optimum, constraint violation, failures, and the
+            KKT residuals of the answers that come with multipliers (DAQP's);
 - balance:  both command interfaces: CoM error and foot slip standing, and the largest push
             (sideways and forward, 0.2 s on the torso) survived;
 - tsid:     our tick and TSID 1.10's on the same states and task set (needs
@@ -42,6 +43,7 @@ from .qp import NoSolution, make_solver
 SUBSTEPS = {"torque": 1, "position": 5}
 SECTIONS = ("tick", "solvers", "balance", "tsid", "ui")
 DEFAULT_SECTIONS = SECTIONS[:4]  # ui needs the test requirements and Debian's chromium
+VISUAL_SCENARIOS = ("gaze", "gaze_occlusion")  # tick section, camera in the loop (320x240, 30 Hz, serial)
 
 
 def _stats_ms(seconds) -> dict:
@@ -67,9 +69,6 @@ def tick_split(scenario: str, duration_s: float) -> tuple[dict, float]:
     }
     loop.close()
     return split, loop.t / wall
-
-
-VISUAL_SCENARIOS = ("gaze", "gaze_occlusion")  # camera in the loop (320x240, 30 Hz, serial)
 
 
 def bench_tick(duration_s: float, visual_duration_s: float) -> dict:

@@ -25,7 +25,7 @@ SCENE_HZ = 20.0           # robot, target, CoM, forces in the 3D view. Not what 
                           # viser's client draws continuously for 250 ms after each scene message, so
                           # at any rate above 4 Hz it draws every animation frame (a headless
                           # software-WebGL Chromium took 1.05 cores at 10 and at 20 Hz, shadows on
-                          # or off; 0.22 with the run paused)
+                          # or off, in session 6; in session 7, 1.27 streaming, 0.22 paused)
 IMAGE_HZ = 12.0           # camera panel
 STATUS_HZ = 5.0           # status text and the gaze error plot
 TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop to apply it
