@@ -3,7 +3,8 @@ driven by Python Playwright with executable_path=/usr/bin/chromium (no browser d
 
 One UI runs for the whole browser test (its loop in a child process, as in ``python app.py``),
 the page connects, and then, with checks by pixels and by the simulator's ground truth:
-the 3D view shows the robot (orange pixels where the robot projects, none when it is hidden);
+the 3D view shows the robot (orange pixels where the robot projects, none when it is hidden;
+its head and shins where the simulated robot has them);
 "Pause" stops sim time and "Resume" restarts it; a mouse drag on the target gizmo's z arrow
 moves the target in PyBullet, the gaze error jumps and then converges; the camera panel
 image changes as the robot moves its head; a second tab closing and a client sending
@@ -27,9 +28,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from vsdemo.config import load_run_config
+from vsdemo.robot import load_robot
 from vsdemo.ui.served import ServedUI, chromium_missing, free_port, launch_chromium, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -171,6 +174,15 @@ def project(camera, box: dict, points_world) -> np.ndarray:
     return np.c_[box["x"] + u * box["width"] / W, box["y"] + v * box["height"] / H]
 
 
+def clip_around(camera, box: dict, points_world) -> dict:
+    """The page rectangle, inside the canvas, around the projections of world points."""
+    px = project(camera, box, points_world)
+    clip = {"x": max(px[:, 0].min(), box["x"]), "y": max(px[:, 1].min(), box["y"])}
+    clip["width"] = min(px[:, 0].max(), box["x"] + box["width"]) - clip["x"]
+    clip["height"] = min(px[:, 1].max(), box["y"] + box["height"]) - clip["y"]
+    return clip
+
+
 def orange_pixels(rgb: np.ndarray) -> int:
     """JVRC-1's orange shell (the floor, target, gizmo and panels have none of it)."""
     r, g, b = (rgb[..., i].astype(int) for i in range(3))
@@ -227,7 +239,7 @@ def browser_ui(tmp_path_factory):
 def test_ui_in_a_real_browser(browser_ui):
     ui, context, page = browser_ui
     app = ui.app
-    poll(lambda: app.server.get_clients(), 30, "the page to connect")
+    poll(lambda: app.server.get_clients() or None, 30, "the page to connect")
     poll(lambda: (ui.snapshot() is not None and ui.snapshot().status == "running"), 60, "the loop to run")
     sim_time(page)
     log("page connected, loop running")
@@ -238,17 +250,26 @@ def test_ui_in_a_real_browser(browser_ui):
     cam = client.camera
     poll(lambda: cam.image_width > 0, 30, "the browser's camera state")
 
-    # --- the 3D view shows the robot: orange pixels where the robot projects, none without it.
+    # --- the 3D view shows the robot: orange pixels where the robot projects, none without it,
+    # and its head and both shins where the simulated robot has them (a view that drew every
+    # link at its parent's origin still had orange pixels in the whole robot's box).
     box = canvas_box(page)
     q = ui.snapshot().q
-    corners = [q[:3] + np.array([dx, dy, z]) for dx in (-0.25, 0.25) for dy in (-0.3, 0.3) for z in (-0.85, 0.8)]
-    px = project(cam, box, corners)
-    clip = {"x": max(px[:, 0].min(), box["x"]), "y": max(px[:, 1].min(), box["y"])}
-    clip["width"] = min(px[:, 0].max(), box["x"] + box["width"]) - clip["x"]
-    clip["height"] = min(px[:, 1].max(), box["y"] + box["height"]) - clip["y"]
+    clip = clip_around(cam, box, [q[:3] + np.array([dx, dy, z])
+                                  for dx in (-0.25, 0.25) for dy in (-0.3, 0.3) for z in (-0.85, 0.8)])
     seen = poll(lambda: (n := orange_pixels(screenshot_array(page, clip))) > 500 and n, 60,
                 "the robot's meshes in the 3D view")
     log(f"robot seen: {seen} orange px")
+    robot = load_robot(ui.cfg.robot)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    for link, below_m in (("NECK_P_S", 0.0), ("R_KNEE_S", 0.3), ("L_KNEE_S", 0.3)):  # head; shins
+        origin = data.oMf[robot.model.getFrameId(link)].translation
+        part = clip_around(cam, box, [origin + np.array([dx, dy, dz]) for dx in (-0.1, 0.1)
+                                      for dy in (-0.1, 0.1) for dz in (-below_m - 0.05, 0.12)])
+        n = orange_pixels(screenshot_array(page, part))
+        assert n > 30, f"{link}: {n} orange px where the simulated robot has it"
+        log(f"{link}: {n} orange px")
     app.robot_root.visible = False
     try:
         hidden = poll(lambda: (n := orange_pixels(screenshot_array(page, clip))) < 50 and n + 1, 30,
@@ -363,10 +384,11 @@ def test_ui_in_a_real_browser(browser_ui):
 
     # --- Record, then Stop recording: a run folder with a headless run's outputs.
     click_button(page, "Record")
-    folder = Path(poll(lambda: ui.snapshot().recording, 30, "the recording to start"))
+    folder = Path(poll(lambda: ui.snapshot().recording or None, 30, "the recording to start"))
     poll(lambda: ui.snapshot().recording_s > 0.5, 30, "half a second recorded")
     click_button(page, "Stop recording")
-    poll(lambda: (folder / "summary.json").is_file(), 60, "the recording's summary.json")
+    poll(lambda: (folder / "summary.json").is_file(), 60, "the recording's summary.json",
+         detail=lambda: f"{folder}: {sorted(p.name for p in folder.iterdir()) if folder.is_dir() else 'no folder'}")
     assert folder.parent == ui.runs_dir and (folder / "config.yaml").is_file() and (folder / "log").is_dir()
     log(f"recorded {folder.name}")
 

@@ -1,18 +1,23 @@
-"""The web UI's robot: the link frames it sends equal those of the URDF's own kinematics."""
+"""The web UI's robot: the link frames it sends equal those of the URDF's own kinematics, and
+the robot the browser composes from them stands where the simulated one does."""
 
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import viser
 import yourdfpy
 from scipy.spatial.transform import Rotation
 
+from vsdemo.config import load_run_config
 from vsdemo.robot import load_robot, process_urdf_text, source_urdf
+from vsdemo.ui.commands import Commands
 from vsdemo.ui.served import free_port
-from vsdemo.ui.viser_app import _FastViserUrdf, _rot_to_wxyz
+from vsdemo.ui.snapshot import Snapshot
+from vsdemo.ui.viser_app import App, _FastViserUrdf, _rot_to_wxyz
 
 
 @pytest.fixture(scope="module")
@@ -56,3 +61,61 @@ def test_frames_match_yourdfpy_kinematics(view):
     cfg2[0] += 0.1
     assert fast.update_cfg(cfg2) == 1 + sum(j.mimic is not None and j.mimic.joint == urdf.actuated_joint_names[0]
                                             for j in moving)
+
+
+class _NoLoop:
+    commands = Commands()
+
+    def latest(self):
+        return None
+
+
+@pytest.fixture(scope="module")
+def app():
+    """The app's robot view as ``python app.py`` builds it (the processed URDF, meshes loaded)."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield App(server, _NoLoop(), load_run_config("gaze"))
+    server.stop()
+
+
+def _link_poses_in_the_browser(app) -> dict[str, pin.SE3]:
+    """Each link frame's world pose as the browser composes it: the product of the scene-tree
+    nodes' (position, wxyz) from the root down (a node the server never set is the identity)."""
+    nodes = {h.name: h for h in app.urdf.viser_urdf._joint_frames}
+    nodes.update({h.name: h for h in (app.robot_root, app.urdf.viser_urdf._visual_root_frame)})
+    poses = {}
+    for name in app.urdf.viser_urdf._joint_frames:
+        parts = name.name.strip("/").split("/")
+        T = pin.SE3.Identity()
+        for i in range(1, len(parts) + 1):
+            node = nodes.get("/" + "/".join(parts[:i]))
+            if node is not None:
+                w, x, y, z = node.wxyz
+                T = T * pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.asarray(node.position, float))
+        poses[parts[-1]] = T
+    return poses
+
+
+def test_the_browsers_robot_stands_where_the_simulated_one_does(app):
+    """At random joint angles and base pose, every link frame the browser composes (the fixed
+    ones too: the locked fingers, the marker dots, the camera) is where pinocchio puts it."""
+    robot = load_robot(app.cfg.robot)
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q = pin.neutral(model)
+        q[:3] = rng.uniform(-1.0, 1.0, 3)
+        q[3:7] = pin.Quaternion(*rng.normal(size=4)).normalized().coeffs()  # xyzw, as the snapshot's
+        q[7:] = rng.uniform(robot.q_lower, robot.q_upper)
+        app._update_scene(Snapshot(q=q))
+        pin.framesForwardKinematics(model, data, q)
+        poses = _link_poses_in_the_browser(app)
+        checked = 0
+        for link, T in poses.items():
+            if not model.existFrame(link):
+                continue
+            expected = data.oMf[model.getFrameId(link)]
+            np.testing.assert_allclose(T.translation, expected.translation, atol=1e-6, err_msg=link)
+            np.testing.assert_allclose(T.rotation, expected.rotation, atol=1e-6, err_msg=link)
+            checked += 1
+        assert checked == len(poses) > 50  # every link of JVRC-1's tree

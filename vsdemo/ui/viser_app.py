@@ -122,6 +122,10 @@ class _FastViserUrdf:
     mimics). ViserUrdf.update_cfg instead walks yourdfpy's scene graph and sets every frame one
     by one (~11 ms per call for JVRC-1); through yourdfpy's forward kinematics, as this class did
     before, it was ~10 ms in the UI's streaming (5 of them the kinematics) with a browser attached.
+
+    ViserUrdf creates every joint's frame at the identity and places it in its own update_cfg
+    only, so the constant parts are set here, once: each frame's position (its joint origin's)
+    and, for a fixed joint, its rotation.
     """
 
     ANGLE_TOL_RAD = 1e-4
@@ -130,7 +134,11 @@ class _FastViserUrdf:
         from viser.extras import ViserUrdf
 
         self.viser_urdf = ViserUrdf(server, urdf, root_node_name=root_node_name)
-        pairs = zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames)
+        pairs = list(zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames))
+        for joint, frame in pairs:
+            frame.position = joint.origin[:3, 3]
+            if joint.type == "fixed":
+                frame.wxyz = _rot_to_wxyz(joint.origin[:3, :3])
         moving = [(joint, frame) for joint, frame in pairs if joint.type != "fixed"]
         if any(joint.type not in ("revolute", "continuous") for joint, _ in moving):
             raise ValueError("the UI's robot view handles revolute joints only")
@@ -141,7 +149,7 @@ class _FastViserUrdf:
         self._offset = np.array([j.mimic.offset if j.mimic else 0.0 for j, _ in moving])
         self._axis = np.array([j.axis / np.linalg.norm(j.axis) for j, _ in moving])
         self._origin_wxyz = np.array([_rot_to_wxyz(j.origin[:3, :3]) for j, _ in moving])
-        self._quat = None  # the quaternions last sent (ViserUrdf placed the frames' origins)
+        self._quat = None  # the quaternions last sent (the positions never change)
 
     def frame_quaternions(self, cfg: np.ndarray) -> np.ndarray:
         """(k, 4) wxyz of each movable joint's frame in its parent, for yourdfpy's actuated cfg."""
@@ -606,7 +614,6 @@ class App:
         self.gaze_line.visible = bool(show_cam and has_target and s.gaze_on)
         if self.gaze_line.visible:
             self.gaze_line.points = np.array([[s.T_world_camera[:3, 3], s.target_m]], dtype=np.float32)
-            self.gaze_line.colors = np.array([[[230, 20, 20], [230, 20, 20]]], dtype=np.uint8)
         show_com = self.show_com.value and s.com_m is not None
         for h in (self.com_sphere, self.com_ground, self.com_line):
             h.visible = show_com
@@ -622,7 +629,9 @@ class App:
             segs = np.stack([a, np.roll(a, -1, axis=0)], axis=1).astype(np.float32)
             color = (20, 160, 60) if s.balance_margin_m > 0 else (220, 40, 40)
             self.polygon.points = segs
-            self.polygon.colors = np.tile(np.array(color, np.uint8), (len(segs), 2, 1))
+            # One colour for all segments: viser 1.1.1's client draws per-vertex line colours washed
+            # out (its tuple-coloured lines are the colour given).
+            self.polygon.colors = np.array(color, np.uint8)
         show_f = self.show_forces.value and s.contact_forces_N is not None
         self.forces.visible = bool(show_f)
         if show_f:
