@@ -1,6 +1,7 @@
 """The UI's constraint checkboxes against the stream that writes the loop's state back into
 them: a user's click reaches the loop even while older snapshots keep arriving, and a change the
-loop does not apply is shown as the loop has it once TOGGLE_ACK_S has passed.
+loop does not apply is shown as the loop has it once TOGGLE_ACK_S has passed. The Shadows box
+switches the browsers' shadow maps, once per change.
 
 A raw websocket client sends the click, as a browser would (viser's own message), while a thread
 plays the stream with a snapshot from before the click, as fast as it can."""
@@ -19,7 +20,8 @@ from websockets.sync.client import connect
 from vsdemo.config import load_run_config
 from vsdemo.ui.commands import Commands
 from vsdemo.ui.served import free_port, wait_for
-from vsdemo.ui.viser_app import TOGGLE_ACK_S, App
+from vsdemo.ui.snapshot import Snapshot
+from vsdemo.ui.viser_app import SHADOWS, TOGGLE_ACK_S, App
 
 
 def _encode(message) -> bytes:
@@ -92,3 +94,21 @@ def test_the_loops_own_changes_are_shown(app):
     assert box.value is False
     app._show_toggles({"occlusion": None})
     assert box.disabled
+
+
+def test_the_shadows_box_switches_the_browsers_shadow_maps(app, monkeypatch):
+    """Applied by the stream (the thread that writes the scene), once per change of the box."""
+    app, _ = app
+    sent = []
+    monkeypatch.setattr(app.server.scene, "configure_default_lights", lambda **kw: sent.append(kw))
+    s = Snapshot()
+    assert app.show_shadows.value is SHADOWS
+    app._update_scene(s)
+    assert sent == []  # the start's setting was sent when the scene was built
+    app.show_shadows.value = not SHADOWS
+    app._update_scene(s)
+    app._update_scene(s)
+    assert sent == [{"cast_shadow": not SHADOWS}]
+    app.show_shadows.value = SHADOWS
+    app._update_scene(s)
+    assert sent == [{"cast_shadow": not SHADOWS}, {"cast_shadow": SHADOWS}]

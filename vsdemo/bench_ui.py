@@ -6,8 +6,10 @@ pages of Debian's headless Chromium (software WebGL, on the same 2 cores as ever
 on a real desk the browser has its own GPU). Per window: the loop's real-time factor, deadline
 misses (ticks that ended after their 5 ms deadline) per simulated second and as a share of the
 ticks, slips (backlogs over 0.2 s dropped), the tick p99 (loop tick: physics, camera,
-controller) and the lag p99 (how late a tick ends). Needs Playwright and /usr/bin/chromium (the
-test requirements); skipped otherwise.
+controller), the lag p99 (how late a tick ends) and how many frames a second each page drew
+(what the user sees of the 3D view); the one-client window is measured a second time with the UI's
+Shadows box ticked. Needs Playwright and /usr/bin/chromium (the test requirements); skipped
+otherwise.
 
     python -m vsdemo.bench_ui [WINDOW_S [SCENARIO [FIELD=VALUE ...]]]
 
@@ -25,9 +27,13 @@ import numpy as np
 
 from .config import load_run_config
 
-def _window(app, seconds: float) -> dict:
-    """The loop's figures over ``seconds`` of wall time (from its snapshots)."""
+def _window(app, seconds: float, pages=()) -> dict:
+    """The loop's figures over ``seconds`` of wall time (from its snapshots), and the frames a
+    second each browser page drew (their median; None without a page)."""
+    from .ui.served import drawn_frames
+
     first = app.backend.latest()
+    drawn = [drawn_frames(page) for page in pages]
     w0 = time.perf_counter()
     p99, lag = [], []
     while time.perf_counter() - w0 < seconds:
@@ -36,19 +42,21 @@ def _window(app, seconds: float) -> dict:
         lag.append(app.backend.latest().lag_ms_p99)
     last = app.backend.latest()
     wall = time.perf_counter() - w0
+    fps = [(drawn_frames(page) - n) / wall for page, n in zip(pages, drawn)]
     sim = last.t - first.t
     ticks = max(round(sim / app.cfg.sim.dt_control_s), 1)
     misses = last.deadline_misses - first.deadline_misses
     return {"realtime_factor": sim / wall, "deadline_misses_per_s": misses / max(sim, 1e-9),
             "deadline_miss_percent": 100.0 * misses / ticks, "slips": last.slips - first.slips,
             "tick_ms_p99": float(np.nanmedian(p99)), "lag_ms_p99": float(np.nanmedian(lag)),
-            "clients": len(app.server.get_clients())}
+            "clients": len(app.server.get_clients()), "browser_fps": float(np.median(fps)) if fps else None}
 
 
 def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
              pipelines: tuple[str, ...] = ("serial", "lockstep"), assignments: tuple[str, ...] = ()) -> dict:
     """``assignments``: config overrides as ``--set`` takes them (e.g. ``sim.physics_substeps=3``)."""
-    from .ui.served import ServedUI, chromium_missing, launch_chromium, wait_for
+    from .ui.served import DRAWN_FRAMES_SCRIPT, ServedUI, chromium_missing, launch_chromium, wait_for
+    from .ui.viser_app import SHADOWS
 
     missing = chromium_missing()
     if missing:
@@ -64,12 +72,20 @@ def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
             row = {"0_clients": _window(ui.app, window_s)}
             with sync_playwright() as pw:
                 browser = launch_chromium(pw)
+                pages = []
                 for n, key in ((1, "1_client"), (2, "2_clients")):  # one page more each window
-                    page = browser.new_context(viewport={"width": 1280, "height": 720}).new_page()
-                    page.goto(ui.url)
+                    context = browser.new_context(viewport={"width": 1280, "height": 720})
+                    context.add_init_script(DRAWN_FRAMES_SCRIPT)
+                    pages.append(context.new_page())
+                    pages[-1].goto(ui.url)
                     wait_for(lambda n=n: len(ui.app.server.get_clients()) == n, 60, f"{n} client(s)")
                     time.sleep(5.0)  # the page loads the meshes first
-                    row[key] = _window(ui.app, window_s)
+                    row[key] = _window(ui.app, window_s, pages)
+                    if n == 1:  # the same client with the Shadows box ticked (the stream applies it)
+                        ui.app.show_shadows.value = True
+                        time.sleep(2.0)
+                        row["1_client_shadows"] = _window(ui.app, window_s, pages)
+                        ui.app.show_shadows.value = SHADOWS
                 browser.close()
             out[pipeline] = row
         finally:
@@ -85,9 +101,10 @@ def print_ui(r: dict) -> None:
     print(f"ui ({r['scenario']}{extra}, {r['window_s']:.0f} s windows, Chromium clients on the same cores):")
     for pipeline in ("serial", "lockstep"):
         for clients, w in r.get(pipeline, {}).items():
-            print(f"  {pipeline:8s} {clients:9s}: RTF {w['realtime_factor']:.2f}  misses "
+            print(f"  {pipeline:8s} {clients:16s}: RTF {w['realtime_factor']:.2f}  misses "
                   f"{w['deadline_misses_per_s']:5.1f}/s ({w['deadline_miss_percent']:4.1f} % of ticks)  "
-                  f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms  lag p99 {w['lag_ms_p99']:.1f} ms")
+                  f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms  lag p99 {w['lag_ms_p99']:.1f} ms"
+                  + (f"  browser {w['browser_fps']:.1f} frames/s" if w.get("browser_fps") is not None else ""))
 
 
 def main(argv: list[str]) -> int:

@@ -24,6 +24,29 @@ CHROMIUM_ARGS = [
 ]
 
 
+# A page's init script: counts the animation frames in which the page drew with WebGL, i.e. how
+# often the user sees the 3D view change (viser draws on demand: idle frames draw nothing).
+DRAWN_FRAMES_SCRIPT = """
+(() => {
+  let drew = false;
+  window.__vsdemoDrawnFrames = 0;
+  for (const C of [WebGLRenderingContext, WebGL2RenderingContext]) {
+    for (const name of ["drawElements", "drawArrays", "drawElementsInstanced", "drawArraysInstanced"]) {
+      const draw = C.prototype[name];
+      if (draw) C.prototype[name] = function (...args) { drew = true; return draw.apply(this, args); };
+    }
+  }
+  const frame = () => { if (drew) { window.__vsdemoDrawnFrames++; drew = false; } requestAnimationFrame(frame); };
+  requestAnimationFrame(frame);
+})();
+"""
+
+
+def drawn_frames(page) -> int:
+    """Frames the page has drawn since it loaded (its context needs DRAWN_FRAMES_SCRIPT)."""
+    return int(page.evaluate("window.__vsdemoDrawnFrames"))
+
+
 def chromium_missing() -> str | None:
     """Why the browser cannot run here, or None."""
     if not os.path.exists(CHROMIUM):
@@ -44,7 +67,8 @@ def free_port() -> int:
 
 
 def wait_for(predicate, timeout_s: float, what: str, interval_s: float = 0.1, detail=None):
-    """The first value of predicate() that is not None/False; TimeoutError after timeout_s."""
+    """The first value of predicate() that is not None/False; TimeoutError after timeout_s.
+    Anything else is a value, 0, "" and {} too: a predicate says "not yet" with None or False."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = predicate()

@@ -33,7 +33,10 @@ SLOW_RTF = 0.9            # the loop below this real-time factor ...
 SLOW_ALERT_S = 3.0        # ... for this long (wall clock): the alert says the run is in slow motion
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
-CAST_SHADOWS = True       # the browser's shadow maps (extra render passes per frame)
+SHADOWS = False           # the Shadows checkbox's start: viser's shadow maps (3 extra render passes a
+                          # frame) took a software-WebGL Chromium from 10.8 to 4.8 frames drawn a second
+                          # (gaze_occlusion, one 1280x720 client, session 8); a GPU draws either at its
+                          # display's rate
 INITIAL_CAMERA_POSITION = (3.7, -0.25, 1.6)  # the browser's initial view (tests project with it)
 INITIAL_CAMERA_LOOK_AT = (0.7, 0.5, 0.8)
 INITIAL_CAMERA_FOV_RAD = math.radians(50.0)
@@ -234,7 +237,7 @@ class App:
         # them (the wall) render black. A hemisphere light gives every face some light.
         scene.add_light_hemisphere("/hemisphere_light", sky_color=(255, 255, 255), ground_color=(150, 150, 150),
                                    intensity=1.2)
-        scene.configure_default_lights(cast_shadow=CAST_SHADOWS)
+        scene.configure_default_lights(cast_shadow=SHADOWS)
         scene.set_up_direction("+z")
         server.initial_camera.position = INITIAL_CAMERA_POSITION
         server.initial_camera.look_at = INITIAL_CAMERA_LOOK_AT
@@ -366,6 +369,11 @@ class App:
             self.show_forces = gui.add_checkbox("Contact forces (QP)", initial_value=True)
             self.show_com = gui.add_checkbox("CoM and support polygon", initial_value=True)
             self.show_frustum = gui.add_checkbox("Camera frustum", initial_value=True)
+            self.show_shadows = gui.add_checkbox(
+                "Shadows", initial_value=SHADOWS,
+                hint="Shadow maps: cheap with a GPU; a browser drawing in software redraws the view "
+                     "about half as often with them")
+            self._shadows_shown = SHADOWS
 
         self._gains: dict[str, tuple[float, float, float]] = self._config_gains(cfg)
         self._suppress_gain_events = False
@@ -588,6 +596,9 @@ class App:
             self._object_handles.append(h)
 
     def _update_scene(self, s: Snapshot) -> None:
+        if self.show_shadows.value != self._shadows_shown:
+            self._shadows_shown = self.show_shadows.value
+            self.server.scene.configure_default_lights(cast_shadow=self._shadows_shown)
         if s.build != self._shown_build:
             self._shown_build = s.build
             self._update_scene_objects(s)
