@@ -49,6 +49,17 @@ def test_plots_write_png_of_expected_size(tmp_path, log, which):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temp file left
 
 
+def test_moves_after_the_log_are_not_marked():
+    """A run cut short by its duration: the later goal moves get no line (nor a stretched axis)."""
+    from matplotlib.figure import Figure
+
+    from vsdemo.plots import _mark_times
+
+    ax = Figure().subplots()
+    _mark_times(ax, [0.0, 4.0, 8.0, 12.0], "goal moved", np.linspace(0.0, 6.0, 601))
+    assert [line.get_xdata()[0] for line in ax.get_lines()] == [0.0, 4.0]
+
+
 def test_plot_missing_or_misshapen_column(tmp_path, log):
     with pytest.raises(ValueError, match="no column 'tasks.gaze.error'"):
         plot_image_error({"t": log["t"]}, [], tmp_path / "x.png")

@@ -49,8 +49,11 @@ def _new_figure(nrows: int = 1) -> tuple[Figure, list]:
     return fig, list(axes)
 
 
-def _mark_times(ax, times_s, label: str | None) -> None:
-    for i, t in enumerate(times_s):
+def _mark_times(ax, times_s, label: str | None, t_log: np.ndarray) -> None:
+    """Dashed lines at the moves the log covers (a run cut short by its duration does not show
+    the later ones, nor an axis stretched to reach them)."""
+    shown = [t for t in times_s if t_log[0] <= t <= t_log[-1]]
+    for i, t in enumerate(shown):
         ax.axvline(t, label=label if i == 0 else None, **MOVE_STYLE)
 
 
@@ -79,7 +82,7 @@ def plot_image_error(log: dict, move_times_s: list[float], path: Path,
         ax.axhspan(-threshold, threshold, color="tab:green", alpha=0.12, label=f"±{threshold:g}")
     ax.plot(t, e[:, 0], color=XYZ_COLORS[0], label="$e_x$")
     ax.plot(t, e[:, 1], color=XYZ_COLORS[1], label="$e_y$")
-    _mark_times(ax, move_times_s, "target moved")
+    _mark_times(ax, move_times_s, "target moved", t)
     ax.set_ylabel("image error [normalized]")
     ax.set_title(title)
     _finish(fig, [ax], path)
@@ -94,8 +97,8 @@ def plot_pose_error(log: dict, goal_times_s: list[float], path: Path,
     for i, axis in enumerate("xyz"):
         ax_t.plot(t, e[:, i], color=XYZ_COLORS[i], label=f"$t_{axis}$")
         ax_r.plot(t, e[:, 3 + i], color=XYZ_COLORS[i], label=rf"$\theta u_{axis}$")
-    _mark_times(ax_t, goal_times_s, "goal moved")
-    _mark_times(ax_r, goal_times_s, "goal moved")
+    _mark_times(ax_t, goal_times_s, "goal moved", t)
+    _mark_times(ax_r, goal_times_s, "goal moved", t)
     ax_t.set_ylabel("translation [m]")
     ax_r.set_ylabel(r"$\theta u$ [rad]")
     ax_t.set_title(title)
