@@ -105,7 +105,8 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
         text = f"⚠️ {s.notice}"
     elif slow_for_s >= SLOW_ALERT_S:
         text = (f"🐢 **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
-                "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion.")
+                "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion. "
+                "Every open tab of this page draws the 3D view: close the ones you do not watch.")
     elif s.status == "paused":
         text = "⏸ **Paused**"
     else:
