@@ -262,7 +262,7 @@ def test_ui_in_a_real_browser(browser_ui):
     log(f"robot seen: {seen} orange px")
     robot = load_robot(ui.cfg.robot)
     data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
+    pin.framesForwardKinematics(robot.model, data, ui.snapshot().q)  # the robot has moved since
     for link, below_m in (("NECK_P_S", 0.0), ("R_KNEE_S", 0.3), ("L_KNEE_S", 0.3)):  # head; shins
         origin = data.oMf[robot.model.getFrameId(link)].translation
         part = clip_around(cam, box, [origin + np.array([dx, dy, dz]) for dx in (-0.1, 0.1)

@@ -104,7 +104,7 @@ def test_the_shadows_box_switches_the_browsers_shadow_maps(app, monkeypatch):
     s = Snapshot()
     assert app.show_shadows.value is SHADOWS
     app._update_scene(s)
-    assert sent == []  # the start's setting was sent when the scene was built
+    assert sent == []  # the box as the scene was built: nothing to send
     app.show_shadows.value = not SHADOWS
     app._update_scene(s)
     app._update_scene(s)

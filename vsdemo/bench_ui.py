@@ -29,7 +29,7 @@ from .config import load_run_config
 
 def _window(app, seconds: float, pages=()) -> dict:
     """The loop's figures over ``seconds`` of wall time (from its snapshots), and the frames a
-    second each browser page drew (their median; None without a page)."""
+    second the browser pages drew (the median over the pages; None without a page)."""
     from .ui.served import drawn_frames
 
     first = app.backend.latest()
@@ -56,7 +56,6 @@ def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
              pipelines: tuple[str, ...] = ("serial", "lockstep"), assignments: tuple[str, ...] = ()) -> dict:
     """``assignments``: config overrides as ``--set`` takes them (e.g. ``sim.physics_substeps=3``)."""
     from .ui.served import DRAWN_FRAMES_SCRIPT, ServedUI, chromium_missing, launch_chromium, wait_for
-    from .ui.viser_app import SHADOWS
 
     missing = chromium_missing()
     if missing:
@@ -69,6 +68,7 @@ def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
         try:
             wait_for(lambda: (s := ui.snapshot()) is not None and s.status == "running" and s.t > 3.0,
                      120, "the loop to run")
+            ui.app.show_shadows.value = False  # the plain windows are without shadows, whatever the default
             row = {"0_clients": _window(ui.app, window_s)}
             with sync_playwright() as pw:
                 browser = launch_chromium(pw)
@@ -83,9 +83,9 @@ def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
                     row[key] = _window(ui.app, window_s, pages)
                     if n == 1:  # the same client with the Shadows box ticked (the stream applies it)
                         ui.app.show_shadows.value = True
-                        time.sleep(2.0)
+                        time.sleep(5.0)  # software GL compiles the shadow shaders first
                         row["1_client_shadows"] = _window(ui.app, window_s, pages)
-                        ui.app.show_shadows.value = SHADOWS
+                        ui.app.show_shadows.value = False
                 browser.close()
             out[pipeline] = row
         finally:

@@ -30,7 +30,8 @@ DRAWN_FRAMES_SCRIPT = """
 (() => {
   let drew = false;
   window.__vsdemoDrawnFrames = 0;
-  for (const C of [WebGLRenderingContext, WebGL2RenderingContext]) {
+  for (const C of [globalThis.WebGLRenderingContext, globalThis.WebGL2RenderingContext]) {
+    if (!C) continue;
     for (const name of ["drawElements", "drawArrays", "drawElementsInstanced", "drawArraysInstanced"]) {
       const draw = C.prototype[name];
       if (draw) C.prototype[name] = function (...args) { drew = true; return draw.apply(this, args); };

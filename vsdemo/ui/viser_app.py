@@ -106,7 +106,7 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
     elif slow_for_s >= SLOW_ALERT_S:
         text = (f"🐢 **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
                 "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion. "
-                "Every open tab of this page draws the 3D view: close the ones you do not watch.")
+                "Every visible tab or window of this page draws the 3D view: close the ones you do not watch.")
     elif s.status == "paused":
         text = "⏸ **Paused**"
     else:
@@ -139,10 +139,11 @@ class _FastViserUrdf:
 
         self.viser_urdf = ViserUrdf(server, urdf, root_node_name=root_node_name)
         pairs = list(zip(self.viser_urdf._joint_map_values, self.viser_urdf._joint_frames))
-        for joint, frame in pairs:
-            frame.position = joint.origin[:3, 3]
+        origins = {joint.name: np.eye(4) if joint.origin is None else joint.origin for joint, _ in pairs}
+        for joint, frame in pairs:  # yourdfpy: no <origin> tag, origin None (the identity)
+            frame.position = origins[joint.name][:3, 3]
             if joint.type == "fixed":
-                frame.wxyz = _rot_to_wxyz(joint.origin[:3, :3])
+                frame.wxyz = _rot_to_wxyz(origins[joint.name][:3, :3])
         moving = [(joint, frame) for joint, frame in pairs if joint.type != "fixed"]
         if any(joint.type not in ("revolute", "continuous") for joint, _ in moving):
             raise ValueError("the UI's robot view handles revolute joints only")
@@ -152,8 +153,9 @@ class _FastViserUrdf:
         self._multiplier = np.array([j.mimic.multiplier if j.mimic else 1.0 for j, _ in moving])
         self._offset = np.array([j.mimic.offset if j.mimic else 0.0 for j, _ in moving])
         self._axis = np.array([j.axis / np.linalg.norm(j.axis) for j, _ in moving])
-        self._origin_wxyz = np.array([_rot_to_wxyz(j.origin[:3, :3]) for j, _ in moving])
+        self._origin_wxyz = np.array([_rot_to_wxyz(origins[j.name][:3, :3]) for j, _ in moving])
         self._quat = None  # the quaternions last sent (the positions never change)
+        self.update_cfg(np.zeros(len(names)))  # every frame placed before the first snapshot
 
     def frame_quaternions(self, cfg: np.ndarray) -> np.ndarray:
         """(k, 4) wxyz of each movable joint's frame in its parent, for yourdfpy's actuated cfg."""
