@@ -34,9 +34,9 @@ SLOW_ALERT_S = 3.0        # ... for this long (wall clock): the alert says the r
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
 SHADOWS = False           # the Shadows checkbox's start: viser's shadow maps (3 extra render passes a
-                          # frame) took a software-WebGL Chromium from 10.8 to 4.8 frames drawn a second
-                          # (gaze_occlusion, one 1280x720 client, session 8); a GPU draws either at its
-                          # display's rate
+                          # frame) took a software-WebGL Chromium from 10.8-11.0 to 4.8-5.9 frames drawn
+                          # a second (gaze_occlusion, one 1280x720 client, two runs of bench_ui in
+                          # session 8); a GPU draws either at its display's rate
 INITIAL_CAMERA_POSITION = (3.7, -0.25, 1.6)  # the browser's initial view (tests project with it)
 INITIAL_CAMERA_LOOK_AT = (0.7, 0.5, 0.8)
 INITIAL_CAMERA_FOV_RAD = math.radians(50.0)
