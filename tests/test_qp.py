@@ -11,7 +11,7 @@ import pytest
 from vsdemo.config import load_run_config
 from vsdemo.constraints.joint_limits import JointLimits
 from vsdemo.controller import TickTiming, TimingHistory, WholeBodyController
-from vsdemo.qp import INF, Bounds, Constraint, NoSolution, Objective, QPLayout, make_solver
+from vsdemo.qp import INF, Bounds, Constraint, DaqpSolver, NoSolution, Objective, QPLayout, make_solver
 from vsdemo.state import RobotState
 
 
@@ -215,8 +215,13 @@ def test_daqp_eliminates_trailing_fixed_variables_exactly():
     x_ref = make_solver("daqp", by_row).solve(q).x
     assert x[2] == 0.7
     np.testing.assert_allclose(x, x_ref, atol=1e-12)
-    assert make_solver("daqp", fixed).solve(p).duals is None  # s's multiplier was not computed
     assert row[0] @ x == pytest.approx(-3.0)  # the row acts, through the eliminated s
+    # The multipliers of the whole problem, s's bound included (on request), certify x as its optimum.
+    assert make_solver("daqp", fixed).solve(p).duals is None
+    solution = DaqpSolver(fixed, full_duals=True).solve(p)
+    assert solution.duals.shape == (3 + 1,)
+    assert max(p.kkt_residuals(solution.x, solution.duals)) < 1e-10
+    assert abs(solution.duals[2]) > 1e-3  # s's bound holds it (it would move if let go)
 
 
 RESIDENT_GROWTH = """

@@ -5,9 +5,10 @@ Sections (all in one process and one run, so ratios compare like with like):
             (IBVS gaze, camera in the loop) and ``gaze_occlusion`` (every visual task and
             constraint of it on: IBVS gaze, occlusion, self-collision; camera in the loop), and
             the headless real-time factor of each loop;
-- solvers:  DAQP vs OSQP on the same recorded states of a ``push`` run: solve time median/p99,
-            distance of q̈ to the exact (DAQP) optimum, constraint violation, failures, and the
-            KKT residuals of the answers that come with multipliers (DAQP's);
+- solvers:  DAQP vs OSQP on the same problems (the recorded states of a ``push`` run, and the
+            problems a ``gaze_occlusion`` loop solves, visibility rows and slacks included): solve
+            time median/p99, distance of q̈ to the exact (DAQP) optimum, constraint violation,
+            failures, and the KKT residuals that certify the exact reference;
 - balance:  both command interfaces: CoM error and foot slip standing, and the largest push
             (sideways and forward, 0.2 s on the torso) survived;
 - tsid:     our tick and TSID 1.10's on the same states and task set (needs
@@ -18,7 +19,8 @@ Sections (all in one process and one run, so ratios compare like with like):
 
 ``--json FILE`` keys: ``tick`` {``tick_ms``, ``model_ms``, ``assembly_ms``, ``solve_ms`` (each
 {``median``, ``p99``}, ``stand``), ``gaze`` and ``gaze_occlusion`` {the same four},
-``realtime_factor``}; ``solvers``, ``balance``, ``tsid``, ``ui`` (per section); and at the top
+``realtime_factor``}; ``solvers`` {``push``, ``gaze_occlusion``: {``reference``, ``candidates`` {solver: figures}}},
+``balance``, ``tsid``, ``ui`` (per section); and at the top
 level ``tick_ms`` (``gaze_occlusion``'s, the tick of the p99 goal), ``ratio_vs_tsid``,
 ``realtime_factor`` {scenario: value} and ``peak_memory_mb`` (this process's peak resident
 memory over the run).
@@ -38,7 +40,7 @@ from .config import load_run_config
 from .controller import WholeBodyController
 from .headless import run_headless
 from .loop import ClosedLoop
-from .qp import NoSolution, make_solver
+from .qp import DaqpSolver, NoSolution, make_solver
 
 SUBSTEPS = {"torque": 1, "position": 5}
 SECTIONS = ("tick", "solvers", "balance", "tsid", "ui")
@@ -85,31 +87,26 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
 
 
-def bench_solvers(duration_s: float) -> dict:
-    """Replay the states of one push run through each solver (same problems for both)."""
-    cfg = load_run_config("push", assignments=[f"duration_s={duration_s}"])
-    loop = ClosedLoop(cfg)
-    states = []
-    for _ in range(round(duration_s / cfg.sim.dt_control_s)):
-        loop.step()
-        states.append((loop.last_state.q.copy(), loop.last_state.v.copy()))
-    robot = loop.robot
-    loop.close()
-    ctrl = WholeBodyController(robot, cfg.controller, cfg.sim.dt_control_s, loop.q0)
-    ctrl.finalize()
-    exact = make_solver("daqp", ctrl.layout)
-    scale = np.ones(ctrl.n_variables)
-    scale[ctrl.force_cols] = cfg.controller.osqp_force_scale_N
+def _compare_solvers(problems, layout, cfg, force_cols: slice, qdd_cols: slice) -> dict:
+    """Each problem through every candidate (configured as the controller configures them) and
+    an exact reference: DAQP with the multipliers of the whole problem, whose KKT residuals
+    certify its answer as the optimum. ``problems`` yields them one at a time."""
+    exact = DaqpSolver(layout, full_duals=True)
+    scale = np.ones(layout.n)
+    scale[force_cols] = cfg.osqp_force_scale_N
     candidates = {
-        "daqp": make_solver("daqp", ctrl.layout),
-        "osqp": make_solver("osqp", ctrl.layout, scale=scale, eps=cfg.controller.osqp_eps),
-        "osqp_unscaled": make_solver("osqp", ctrl.layout, scale=None, eps=cfg.controller.osqp_eps),
+        "daqp": make_solver("daqp", layout),
+        "osqp": make_solver("osqp", layout, scale=scale, eps=cfg.osqp_eps),
+        "osqp_unscaled": make_solver("osqp", layout, scale=None, eps=cfg.osqp_eps),
     }
-    results = {name: {"times": [], "err": [], "viol": [], "kkt": [], "failures": 0} for name in candidates}
-    for q, v in states:
-        ctrl.update_model(q, v)
-        problem = ctrl.build_problem()
-        x_exact = exact.solve(problem).x
+    results = {name: {"times": [], "err": [], "viol": [], "failures": 0} for name in candidates}
+    certificates = []
+    count = 0
+    for problem in problems:
+        count += 1
+        reference = exact.solve(problem)
+        x_exact = reference.x
+        certificates.append(problem.kkt_residuals(x_exact, reference.duals))
         for name, solver in candidates.items():
             r = results[name]
             t0 = time.perf_counter()
@@ -120,22 +117,63 @@ def bench_solvers(duration_s: float) -> dict:
                 continue
             r["times"].append(time.perf_counter() - t0)
             x = solution.x
-            r["err"].append(np.max(np.abs(x[ctrl.qdd_cols] - x_exact[ctrl.qdd_cols])))
+            r["err"].append(np.max(np.abs(x[qdd_cols] - x_exact[qdd_cols])))
             r["viol"].append(problem.violation(x))
-            if solution.duals is not None:  # an optimality certificate (DAQP's multipliers)
-                r["kkt"].append(problem.kkt_residuals(x, solution.duals))
     return {
-        name: {
-            "solve_ms": _stats_ms(r["times"]) if r["times"] else None,
-            "max_qdd_error_vs_exact": float(np.max(r["err"])) if r["err"] else None,
-            "max_constraint_violation": float(np.max(r["viol"])) if r["viol"] else None,
-            "max_kkt_residuals": (dict(zip(("stationarity", "complementarity"), np.max(r["kkt"], axis=0).tolist()))
-                                  if r["kkt"] else None),  # QPProblem.kkt_residuals
-            "failures": r["failures"],
-            "problems": len(states),
-        }
-        for name, r in results.items()
+        "reference": {  # QPProblem.kkt_residuals of the exact answers, the worst over the problems
+            "max_kkt_residuals": dict(zip(("stationarity", "complementarity"), np.max(certificates, axis=0).tolist())),
+            "problems": count,
+        },
+        "candidates": {
+            name: {
+                "solve_ms": _stats_ms(r["times"]) if r["times"] else None,
+                "max_qdd_error_vs_exact": float(np.max(r["err"])) if r["err"] else None,
+                "max_constraint_violation": float(np.max(r["viol"])) if r["viol"] else None,
+                "failures": r["failures"],
+                "problems": count,
+            }
+            for name, r in results.items()
+        },
     }
+
+
+def bench_solvers(duration_s: float) -> dict:
+    """The same problems through each solver: ``push``, the recorded states of one push run
+    replayed through a fresh controller; ``gaze_occlusion``, the problems the app's default
+    scenario solves, tick by tick in its own loop (visibility rows and their hard slack columns,
+    the camera in the loop, the target moving)."""
+    cfg = load_run_config("push", assignments=[f"duration_s={duration_s}"])
+    loop = ClosedLoop(cfg)
+    states = []
+    for _ in range(round(duration_s / cfg.sim.dt_control_s)):
+        loop.step()
+        states.append((loop.last_state.q.copy(), loop.last_state.v.copy()))
+    loop.close()
+    ctrl = WholeBodyController(loop.robot, cfg.controller, cfg.sim.dt_control_s, loop.q0)
+    ctrl.finalize()
+
+    def replayed():
+        for q, v in states:
+            ctrl.update_model(q, v)
+            yield ctrl.build_problem()
+
+    report = {"push": _compare_solvers(replayed(), ctrl.layout, cfg.controller, ctrl.force_cols, ctrl.qdd_cols)}
+    cfg = load_run_config("gaze_occlusion", assignments=[f"duration_s={duration_s}"])
+    loop = ClosedLoop(cfg)
+    loop.step()  # the controller fixes its QP layout at its first solve
+    live = loop.controller
+
+    def solved_by_the_loop():
+        for _ in range(round(duration_s / cfg.sim.dt_control_s) - 1):
+            loop.step()
+            yield live.last_problem  # as solved (hard slacks released if the tick needed it)
+
+    try:
+        report["gaze_occlusion"] = _compare_solvers(solved_by_the_loop(), live.layout, cfg.controller,
+                                                    live.force_cols, live.qdd_cols)
+    finally:
+        loop.close()
+    return report
 
 
 def bench_balance(forces_N: list[float]) -> dict:
@@ -196,17 +234,18 @@ def main(argv=None) -> int:
               + ", ".join(f"{name} {rtf[name]:.2f}" for name in VISUAL_SCENARIOS))
     if "solvers" in sections:
         report["solvers"] = bench_solvers(1.0 if quick else 6.0)
-        print("solver          solve median   p99      max |q̈ − exact|   max violation   failures   "
-              "max KKT residuals (stationarity, complementarity)")
-        for name, r in report["solvers"].items():
-            if r["solve_ms"] is None:
-                print(f"{name:<15} all {r['failures']} failed")
-                continue
-            kkt = r["max_kkt_residuals"]
-            print(f"{name:<15} {r['solve_ms']['median']:8.3f} ms {r['solve_ms']['p99']:7.3f} ms   "
-                  f"{r['max_qdd_error_vs_exact']:12.2e}   {r['max_constraint_violation']:12.2e}   "
-                  f"{r['failures']}/{r['problems']}   "
-                  + (f"{kkt['stationarity']:.1e}, {kkt['complementarity']:.1e}" if kkt else "(no multipliers)"))
+        for scenario, figures in report["solvers"].items():
+            kkt = figures["reference"]["max_kkt_residuals"]
+            print(f"solvers, {scenario} problems (the exact reference's KKT residuals at most "
+                  f"{kkt['stationarity']:.1e} stationarity, {kkt['complementarity']:.1e} complementarity):")
+            print("  solver          solve median   p99      max |q̈ − exact|   max violation   failures")
+            for name, r in figures["candidates"].items():
+                if r["solve_ms"] is None:
+                    print(f"  {name:<15} all {r['failures']} failed")
+                    continue
+                print(f"  {name:<15} {r['solve_ms']['median']:8.3f} ms {r['solve_ms']['p99']:7.3f} ms   "
+                      f"{r['max_qdd_error_vs_exact']:12.2e}   {r['max_constraint_violation']:12.2e}   "
+                      f"{r['failures']}/{r['problems']}")
     if "balance" in sections:
         forces = [60.0, 150.0] if quick else [60.0, 100.0, 150.0, 200.0, 250.0, 300.0, 400.0]
         report["balance"] = bench_balance(forces)

@@ -203,15 +203,20 @@ class DaqpSolver:
     call: the same QP on fewer variables (on replayed gaze_occlusion problems, leaving out its
     5 slack columns took the solve from 112 to 87 µs, median). Rows with infinite bounds cost
     next to nothing (DAQP skips zero rows; dropping them saved 2-3 %): the rows stay whole.
+
+    ``Solution.duals``: DAQP's multipliers of the problem it solved; with variables eliminated,
+    those of the whole problem only when ``full_duals`` (the eliminated bounds' multipliers from
+    stationarity: ~4 µs a solve, for a KKT certificate; the controller does not need them).
     """
 
     name = "daqp"
 
-    def __init__(self, layout: QPLayout, **_):
+    def __init__(self, layout: QPLayout, full_duals: bool = False, **_):
         import daqp
 
         self._daqp = daqp
         self.layout = layout
+        self.full_duals = full_duals
         n, m = layout.n, layout.m
         self._bu = np.empty(n + m)
         self._bl = np.empty(n + m)
@@ -243,8 +248,15 @@ class DaqpSolver:
             raise NoSolution(f"daqp exitflag {exitflag}")
         x_full = np.empty(n)
         x_full[:k], x_full[k:] = x, p.lb[k:]
-        # the multipliers of the whole problem only when no variable was eliminated
-        duals = np.asarray(info["lam"], dtype=float) if k == n and "lam" in info else None
+        duals = None
+        if "lam" in info:
+            lam = np.asarray(info["lam"], dtype=float)
+            if k == n:
+                duals = lam
+            elif self.full_duals:  # an eliminated variable's bound takes what stationarity leaves
+                duals = np.empty(n + len(p.l))
+                duals[:k], duals[n:] = lam[:k], lam[k:]
+                duals[k:n] = -(p.H[k:] @ x_full + p.g[k:] + duals[n:] @ p.A[:, k:])
         return Solution(x_full, elapsed, int(info.get("iterations", 0)), duals)
 
 
