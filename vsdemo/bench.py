@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import resource
 import sys
 import time
@@ -101,10 +102,14 @@ def _compare_solvers(problems, layout, cfg, force_cols: slice, qdd_cols: slice) 
     }
     results = {name: {"times": [], "err": [], "viol": [], "failures": 0} for name in candidates}
     certificates = []
-    count = 0
+    count = unsolved = 0
     for problem in problems:
+        try:
+            reference = exact.solve(problem)
+        except NoSolution:  # no optimum to compare with (the loop fell back on its last command)
+            unsolved += 1
+            continue
         count += 1
-        reference = exact.solve(problem)
         x_exact = reference.x
         certificates.append(problem.kkt_residuals(x_exact, reference.duals))
         for name, solver in candidates.items():
@@ -121,8 +126,10 @@ def _compare_solvers(problems, layout, cfg, force_cols: slice, qdd_cols: slice) 
             r["viol"].append(problem.violation(x))
     return {
         "reference": {  # QPProblem.kkt_residuals of the exact answers, the worst over the problems
-            "max_kkt_residuals": dict(zip(("stationarity", "complementarity"), np.max(certificates, axis=0).tolist())),
+            "max_kkt_residuals": (dict(zip(("stationarity", "complementarity"), np.max(certificates, axis=0).tolist()))
+                                  if certificates else None),
             "problems": count,
+            "unsolved": unsolved,  # left out: the reference found no solution
         },
         "candidates": {
             name: {
@@ -235,9 +242,11 @@ def main(argv=None) -> int:
     if "solvers" in sections:
         report["solvers"] = bench_solvers(1.0 if quick else 6.0)
         for scenario, figures in report["solvers"].items():
-            kkt = figures["reference"]["max_kkt_residuals"]
+            ref = figures["reference"]
+            kkt = ref["max_kkt_residuals"] or {"stationarity": math.nan, "complementarity": math.nan}
             print(f"solvers, {scenario} problems (the exact reference's KKT residuals at most "
-                  f"{kkt['stationarity']:.1e} stationarity, {kkt['complementarity']:.1e} complementarity):")
+                  f"{kkt['stationarity']:.1e} stationarity, {kkt['complementarity']:.1e} complementarity"
+                  + (f"; {ref['unsolved']} without a solution, left out" if ref["unsolved"] else "") + "):")
             print("  solver          solve median   p99      max |q̈ − exact|   max violation   failures")
             for name, r in figures["candidates"].items():
                 if r["solve_ms"] is None:
