@@ -599,8 +599,8 @@ class App:
             self._object_handles.append(h)
 
     def _update_scene(self, s: Snapshot) -> None:
-        if self.show_shadows.value != self._shadows_shown:
-            self._shadows_shown = self.show_shadows.value
+        if bool(self.show_shadows.value) != self._shadows_shown:  # bool: whatever a client sent
+            self._shadows_shown = bool(self.show_shadows.value)
             self.server.scene.configure_default_lights(cast_shadow=self._shadows_shown)
         if s.build != self._shown_build:
             self._shown_build = s.build
