@@ -12,8 +12,8 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "figures"
 SCENARIOS = {
     "gaze": ["fig2_image_error.png", "camera_frame.png"],
-    "gaze_occlusion": ["fig2_image_error.png", "camera_frame.png", "preview.gif"],
-    "fov": ["fig2_image_error.png", "camera_frame.png"],
+    "gaze_occlusion": ["fig2_image_error.png", "visibility.png", "camera_frame.png", "preview.gif"],
+    "fov": ["fig2_image_error.png", "visibility.png", "camera_frame.png"],
     "hand_pbvs_model_error": ["fig4_pose_error.png", "camera_frame.png"],
     "push": ["balance.png"],
     "self_collision": ["fig4_pose_error.png"],
@@ -21,10 +21,10 @@ SCENARIOS = {
 # name: (scenario, extra arguments, files to keep): the comparisons quoted in the README.
 VARIANTS = {
     "gaze_no_Le_dot": ("gaze", ["--set", "gaze.use_Le_dot=false"], []),
-    "gaze_occlusion_off": ("gaze_occlusion", ["--set", "occlusion.enabled=false"], ["camera_frame.png"]),
+    "gaze_occlusion_off": ("gaze_occlusion", ["--set", "occlusion.enabled=false"], ["visibility.png", "camera_frame.png"]),
     "gaze_occlusion_no_wall": ("gaze_occlusion", ["--set", "wall.enabled=false", "--set", "occlusion.enabled=false"], []),
     "gaze_occlusion_20_points": ("gaze_occlusion", ["--set", "wall.edge_points=20"], ["camera_frame.png"]),
-    "fov_off": ("fov", ["--set", "fov.enabled=false"], ["camera_frame.png"]),
+    "fov_off": ("fov", ["--set", "fov.enabled=false"], ["visibility.png", "camera_frame.png"]),
 }
 
 

@@ -13,7 +13,7 @@ from PIL import Image
 
 from vsdemo.camera import PinholeCamera
 from vsdemo.overlay import COLORS_RGB, draw_camera_overlay
-from vsdemo.plots import plot_balance, plot_image_error, plot_pose_error
+from vsdemo.plots import plot_balance, plot_image_error, plot_pose_error, plot_visibility
 from vsdemo.video import Mp4Writer, write_gif
 
 PLOT_SIZE_PX = (1200, 675)  # 8 x 4.5 in at 150 dpi
@@ -47,6 +47,29 @@ def test_plots_write_png_of_expected_size(tmp_path, log, which):
     with Image.open(path) as img:
         assert img.format == "PNG" and img.size == PLOT_SIZE_PX
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temp file left
+
+
+def test_visibility_plot_draws_the_feature_closest_to_leaving_and_the_wall_point_closest_to_entering(
+        tmp_path, monkeypatch):
+    import vsdemo.plots as plots
+
+    t = np.linspace(0.0, 2.0, 201)
+    fov = np.column_stack([50.0 - 20.0 * t, np.full_like(t, 30.0)])  # the first feature drifts out
+    wall = np.column_stack([-100.0 + 40.0 * t, np.full_like(t, -1e9), np.full_like(t, -60.0)])  # one behind the camera
+    log = {"t": t, "truth.fov.inside_px": fov, "truth.occlusion.inside_px": wall}
+    drawn = {}
+    finish = plots._finish
+    monkeypatch.setattr(plots, "_finish", lambda fig, axes, path: (drawn.update(axes=axes), finish(fig, axes, path)))
+    path = tmp_path / "visibility.png"
+    plot_visibility(log, [1.0], path, {"fov": 8.0, "occlusion": 5.0})
+    assert path.stat().st_size > 10_000
+    fov_ax, wall_ax = drawn["axes"]
+    np.testing.assert_allclose(fov_ax.get_lines()[0].get_ydata(), np.minimum(fov[:, 0], 30.0))
+    np.testing.assert_allclose(wall_ax.get_lines()[0].get_ydata(), np.maximum(wall[:, 0], -60.0))
+    assert [line.get_ydata()[0] for line in fov_ax.get_lines()[1:3]] == [0.0, 8.0]  # border, margin inside
+    assert [line.get_ydata()[0] for line in wall_ax.get_lines()[1:3]] == [0.0, -5.0]  # border, margin outside
+    with pytest.raises(ValueError, match="no visibility bound"):
+        plot_visibility(log, [], path, {"fov": 8.0}, bounds=())
 
 
 def test_moves_after_the_log_are_not_marked():

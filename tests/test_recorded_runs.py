@@ -22,8 +22,8 @@ FIGURES = {
     "stand": ["balance.png"],
     "push": ["balance.png"],
     "gaze": ["balance.png", "fig2_image_error.png"],
-    "gaze_occlusion": ["balance.png", "fig2_image_error.png"],
-    "fov": ["balance.png", "fig2_image_error.png"],
+    "gaze_occlusion": ["balance.png", "fig2_image_error.png", "visibility.png"],
+    "fov": ["balance.png", "fig2_image_error.png", "visibility.png"],
     "hand_pbvs_model_error": ["balance.png", "fig4_pose_error.png"],
     "self_collision": ["balance.png", "fig4_pose_error.png"],
 }

@@ -5,6 +5,8 @@
 * :func:`plot_pose_error`: Fig. 4, the PBVS error (translation [m], theta-u [rad]) vs time,
   goal moves marked.
 * :func:`plot_balance`: the true CoM's displacement and the total vertical contact force.
+* :func:`plot_visibility`: Sec. III's bounds on the true projection: how close the tracked
+  features come to leaving the image, and the wall's edge points to entering it.
 
 Matplotlib's object API on an Agg canvas: no pyplot, no global state, no display. Every figure
 is 8 x 4.5 in at 150 dpi (1200 x 675 px), written atomically (temp file + rename). NaN samples
@@ -121,3 +123,46 @@ def plot_balance(log: dict, path: Path, title: str = "Balance") -> None:
     ax_f.set_ylabel("vertical force [N]")
     ax_c.set_title(title)
     _finish(fig, [ax_c, ax_f], path)
+
+
+BEHIND_CAMERA_PX = -1e6  # below this, the log's inside_px of a point behind the camera (never in view)
+
+
+def plot_visibility(log: dict, move_times_s: list[float], path: Path, safety_px: dict[str, float],
+                    bounds=("fov", "occlusion"), title: str = "Visibility (Sec. III)") -> None:
+    """The bounds of eq. 23-24 as the true projection meets them, one axis per bound in
+    ``bounds``: 'fov' from 'truth.fov.inside_px' (each tracked feature's signed distance inside
+    the image [px]; the smallest is drawn: the feature closest to leaving), 'occlusion' from
+    'truth.occlusion.inside_px' (each sampled wall-edge point's; the largest is drawn: the point
+    closest to entering). Dashed: the image border and the safety margin ``safety_px[name]`` the
+    constraint keeps (fov: inside by it, occlusion: outside by it); the side that breaks the
+    bound is shaded."""
+    t = _time(log)
+    curves = []
+    if "fov" in bounds:
+        inside = _column(log, "truth.fov.inside_px").reshape(len(t), -1)
+        curves.append(("fov", inside.min(axis=1), "tracked features: closest to leaving", +1))
+    if "occlusion" in bounds:
+        inside = _column(log, "truth.occlusion.inside_px").reshape(len(t), -1)
+        inside = np.where(inside < BEHIND_CAMERA_PX, np.nan, inside)
+        with np.errstate(all="ignore"):
+            closest = np.nanmax(np.where(np.isnan(inside), -np.inf, inside), axis=1)
+        curves.append(("occlusion", np.where(np.isfinite(closest), closest, np.nan),
+                       "wall edge points: closest to entering", -1))
+    if not curves:
+        raise ValueError(f"no visibility bound to plot in {bounds!r} (of 'fov', 'occlusion')")
+    fig, axes = _new_figure(len(curves))
+    for ax, (name, y, label, side) in zip(axes, curves):
+        margin = side * safety_px[name]
+        ax.plot(t, y, color="tab:blue", label=label)
+        ax.axhline(0.0, color="k", linewidth=1.0, label="image border")
+        ax.axhline(margin, color="tab:orange", linestyle="--", linewidth=1.0, label=f"safety margin ({safety_px[name]:g} px)")
+        low, high = ax.get_ylim()  # the forbidden side shown at least 3 margins deep
+        low, high = (min(low, -3.0 * safety_px[name]), high) if side > 0 else (low, max(high, 3.0 * safety_px[name]))
+        ax.axhspan(low if side > 0 else 0.0, 0.0 if side > 0 else high, color="tab:red", alpha=0.08,
+                   label="out of the image" if side > 0 else "in the image")
+        ax.set_ylim(low, high)
+        _mark_times(ax, move_times_s, "target moved", t)
+        ax.set_ylabel(f"{name}: inside the image [px]")
+    axes[0].set_title(title)
+    _finish(fig, axes, path)

@@ -24,7 +24,7 @@
 
 Other outputs in the folder: ``config.yaml`` (the full resolved config), ``log/`` (the time series,
 chunked NPZ: vsdemo/logger.py documents the columns), the figures (``fig2_image_error.png``,
-``fig4_pose_error.png``, ``balance.png``, by scenario), ``camera_frame.png`` (the last camera
+``fig4_pose_error.png``, ``balance.png``, ``visibility.png``, by scenario), ``camera_frame.png`` (the last camera
 frame with its overlays) and, with ``--video``, ``camera.mp4``
 (the robot's camera with overlays), ``external.mp4`` (a fixed external view) and ``preview.gif``.
 Every path is written inside the chosen output folder; ``summary.json`` is written atomically
@@ -49,7 +49,7 @@ class OutputDirError(ValueError):
 
 # What a run writes in its folder: --overwrite removes these (and only these) first.
 OUTPUT_FILES = ("config.yaml", "summary.json", "balance.png", "fig2_image_error.png", "fig4_pose_error.png",
-                "camera_frame.png", "camera.mp4", "external.mp4", "preview.gif")
+                "visibility.png", "camera_frame.png", "camera.mp4", "external.mp4", "preview.gif")
 
 
 def prepare_output_dir(path: Path, overwrite: bool = False) -> Path:

@@ -22,7 +22,7 @@ from .camera import points_in_camera
 from .config import ConfigError, RunConfig
 from .features import theta_u
 from .loop import ClosedLoop
-from .plots import plot_balance, plot_image_error, plot_pose_error
+from .plots import plot_balance, plot_image_error, plot_pose_error, plot_visibility
 
 
 def time_to_converge(t: np.ndarray, err: np.ndarray, t_move: float, t_end: float,
@@ -196,6 +196,25 @@ class VisibilityScenario(GazeScenario):
             row[f"constraints.{name}.active"] = bool(c is not None and c.active.any())
             row[f"constraints.{name}.max_slack"] = float(slack.max()) if slack.size else 0.0
         return row
+
+    @classmethod
+    def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
+        """Also visibility.png: the field of view when it is on or a landmark is tracked (the fov
+        experiment, with or without its bound), the occlusion bound when there is a wall."""
+        paths = super().plots(log, cfg, out_dir)
+        fov_logged = np.size(log.get("truth.fov.inside_px", ())) > 0  # no tracked feature: no column
+        bounds = [name for name, shown in (("fov", (cfg.fov.enabled or cfg.landmark.enabled) and fov_logged),
+                                           ("occlusion", cfg.wall.enabled and "truth.occlusion.inside_px" in log))
+                  if shown]
+        if not bounds:
+            return paths
+        path = Path(out_dir) / "visibility.png"
+        on = [name for name in bounds if getattr(cfg, name).enabled]
+        plot_visibility(log, [m.t_s for m in cfg.target.moves], path,
+                        {"fov": cfg.fov.safety_px, "occlusion": cfg.occlusion.safety_px}, bounds,
+                        title=f"{cfg.scenario}: visibility, true projection (Sec. III; bound on: "
+                              f"{', '.join(on) or 'none'})")
+        return paths + [path]
 
     def _target_covered(self) -> bool:
         """The rendered wall covers the target's true centre (segmentation of the frame used)."""
