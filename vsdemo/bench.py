@@ -50,7 +50,10 @@ VISUAL_SCENARIOS = ("gaze", "gaze_occlusion")  # tick section, camera in the loo
 
 
 def _stats_ms(seconds) -> dict:
-    a = np.asarray(seconds) * 1e3
+    """Median and p99 [ms] of durations in seconds (None for both without a sample)."""
+    a = np.asarray(seconds, dtype=float) * 1e3
+    if a.size == 0:
+        return {"median": None, "p99": None}
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
 
 

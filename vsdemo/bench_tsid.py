@@ -60,6 +60,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .bench import _stats_ms
 from .config import load_run_config
 from .controller import WholeBodyController
 from .loop import ClosedLoop
@@ -304,13 +305,6 @@ def _tsid_version(tsid) -> str:
     if stamp.is_file():
         return stamp.read_text().split(" pinocchio")[0].replace("tsid ", "")
     return getattr(tsid, "__version__", "unknown")
-
-
-def _stats_ms(seconds) -> dict:
-    a = np.asarray(seconds, dtype=float) * 1e3
-    if a.size == 0:
-        return {"median": None, "p99": None}
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
 
 
 def _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff) -> None:

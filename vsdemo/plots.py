@@ -144,11 +144,9 @@ def plot_visibility(log: dict, move_times_s: list[float], path: Path, safety_px:
         curves.append(("fov", inside.min(axis=1), "tracked features: closest to leaving", +1))
     if "occlusion" in bounds:
         inside = _column(log, "truth.occlusion.inside_px").reshape(len(t), -1)
-        inside = np.where(inside < BEHIND_CAMERA_PX, np.nan, inside)
-        with np.errstate(all="ignore"):
-            closest = np.nanmax(np.where(np.isnan(inside), -np.inf, inside), axis=1)
-        curves.append(("occlusion", np.where(np.isfinite(closest), closest, np.nan),
-                       "wall edge points: closest to entering", -1))
+        closest = np.where(inside < BEHIND_CAMERA_PX, -np.inf, inside).max(axis=1)
+        closest[np.isinf(closest)] = np.nan  # every point behind the camera: a gap
+        curves.append(("occlusion", closest, "wall edge points: closest to entering", -1))
     if not curves:
         raise ValueError(f"no visibility bound to plot in {bounds!r} (of 'fov', 'occlusion')")
     fig, axes = _new_figure(len(curves))
