@@ -1,8 +1,10 @@
 """The command line: bad input is one line on stderr and exit code 2, never a traceback."""
 
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -125,6 +127,30 @@ def test_bench_ui_bad_input_is_one_line_before_any_browser(capsys, argv, message
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="CPU times come from /proc")
+def test_bench_ui_splits_the_cores_by_process_tree():
+    """A child that burns 0.3 s of CPU counts as the loop when it is the loop's process, as the
+    browser when it is any other child (CPU time of the process trees, from /proc)."""
+    from vsdemo.bench_ui import _cpu_seconds
+
+    burn = "import sys, time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass\nsys.stdin.read()"
+    children = [subprocess.Popen([sys.executable, "-c", burn], stdin=subprocess.PIPE) for _ in range(2)]
+    loop, other = children
+    try:
+        deadline = time.monotonic() + 30
+        while (cpu := _cpu_seconds(loop.pid))["loop"] < 0.3 or cpu["browser"] < 0.3:
+            assert time.monotonic() < deadline, cpu
+            time.sleep(0.1)
+        cpu = _cpu_seconds(loop.pid)
+        assert 0.3 <= cpu["loop"] < 1.5 and cpu["browser"] >= 0.3 and cpu["ui"] > 0
+        swapped = _cpu_seconds(other.pid)
+        assert 0.3 <= swapped["loop"] < 1.5 and swapped["browser"] >= 0.3
+    finally:
+        for child in children:
+            child.kill()
+            child.wait()
 
 
 def test_bench_json_has_the_keys_the_performance_issue_asks(tmp_path, capsys):

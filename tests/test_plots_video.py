@@ -12,6 +12,7 @@ import pytest
 from PIL import Image
 
 from vsdemo.camera import PinholeCamera
+from vsdemo.config import load_run_config
 from vsdemo.overlay import COLORS_RGB, draw_camera_overlay
 from vsdemo.plots import plot_balance, plot_image_error, plot_pose_error, plot_visibility
 from vsdemo.video import Mp4Writer, write_gif
@@ -234,3 +235,13 @@ def test_overlay_inactive_bounds_and_plain_upscale():
 def test_overlay_rejects_bad_input(rgb, kwargs, message):
     with pytest.raises(ValueError, match=message):
         draw_camera_overlay(rgb, CAMERA, **kwargs)
+
+
+def test_only_the_scenario_of_a_paper_figure_is_titled_as_it():
+    from vsdemo.scenarios import figure_title
+
+    assert figure_title(load_run_config("gaze_occlusion"), "IBVS image error", 2) == \
+        "gaze_occlusion: IBVS image error (paper Fig. 2)"
+    assert figure_title(load_run_config("fov"), "IBVS image error", 2) == "fov: IBVS image error (as paper Fig. 2)"
+    assert figure_title(load_run_config("hand_pbvs_model_error"), "PBVS pose error", 4).endswith("(paper Fig. 4)")
+    assert figure_title(load_run_config("self_collision"), "PBVS pose error", 4).endswith("(as paper Fig. 4)")

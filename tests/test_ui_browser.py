@@ -19,6 +19,7 @@ software and may run the loop below real time); typically ~40 s in all.
 from __future__ import annotations
 
 import math
+import os
 import re
 import signal
 import subprocess
@@ -391,6 +392,19 @@ def test_ui_in_a_real_browser(browser_ui):
          detail=lambda: f"{folder}: {sorted(p.name for p in folder.iterdir()) if folder.is_dir() else 'no folder'}")
     assert folder.parent == ui.runs_dir and (folder / "config.yaml").is_file() and (folder / "log").is_dir()
     log(f"recorded {folder.name}")
+
+
+@needs_chromium
+def test_the_ui_threads_yield_to_the_loop(browser_ui):
+    """The UI's threads (here the scene stream) run at UI_NICENESS; the loop's process keeps the
+    priority the UI was started with (it gets the CPU first when the cores are short)."""
+    from vsdemo.ui.server import UI_NICENESS
+
+    ui, _, _ = browser_ui
+    started_with = os.getpriority(os.PRIO_PROCESS, 0)  # this thread started ServedUI's thread
+    stream = next(t for t in threading.enumerate() if t.name == "vsdemo-stream")
+    assert os.getpriority(os.PRIO_PROCESS, stream.native_id) == max(UI_NICENESS, started_with)
+    assert os.getpriority(os.PRIO_PROCESS, ui.app.backend.pid) == started_with
 
 
 def _send_garbage(ui) -> None:

@@ -20,6 +20,7 @@ pipeline only).
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -27,13 +28,48 @@ import numpy as np
 
 from .config import load_run_config
 
+def _cpu_seconds(loop_pid: int) -> dict | None:
+    """CPU time [s] used so far by this process ("ui"), by the loop's process and its children
+    ("loop") and by every other process this one started ("browser"), from /proc; None without
+    a /proc (not Linux). A process that has ended no longer counts."""
+    tick = os.sysconf("SC_CLK_TCK")
+    parent, cpu = {}, {}
+    try:
+        names = [d for d in os.listdir("/proc") if d.isdigit()]
+    except OSError:
+        return None
+    for name in names:
+        try:
+            with open(f"/proc/{name}/stat") as f:
+                stat = f.read()
+        except OSError:  # ended meanwhile
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state ppid ... utime stime
+        parent[int(name)], cpu[int(name)] = int(fields[1]), (int(fields[11]) + int(fields[12])) / tick
+
+    def tree(root: int) -> set[int]:
+        found, grew = {root}, True
+        while grew:
+            new = {pid for pid, pp in parent.items() if pp in found} - found
+            found |= new
+            grew = bool(new)
+        return found
+
+    me = os.getpid()
+    loop = tree(loop_pid)
+    return {"ui": cpu.get(me, 0.0), "loop": sum(cpu.get(p, 0.0) for p in loop),
+            "browser": sum(cpu.get(p, 0.0) for p in tree(me) - loop - {me})}
+
+
 def _window(app, seconds: float, pages=()) -> dict:
-    """The loop's figures over ``seconds`` of wall time (from its snapshots), and the frames a
-    second the browser pages drew (the median over the pages; None without a page)."""
+    """The loop's figures over ``seconds`` of wall time (from its snapshots), the frames a second
+    the browser pages drew (the median over the pages; None without a page) and the cores each
+    part used (:func:`_cpu_seconds`; None without /proc)."""
     from .ui.served import drawn_frames
 
     first = app.backend.latest()
     drawn = [drawn_frames(page) for page in pages]
+    cpu0 = _cpu_seconds(app.backend.pid)
     w0 = time.perf_counter()
     p99, lag = [], []
     while time.perf_counter() - w0 < seconds:
@@ -42,6 +78,8 @@ def _window(app, seconds: float, pages=()) -> dict:
         lag.append(app.backend.latest().lag_ms_p99)
     last = app.backend.latest()
     wall = time.perf_counter() - w0
+    cpu1 = _cpu_seconds(app.backend.pid)
+    cores = {part: (cpu1[part] - cpu0[part]) / wall for part in cpu0} if cpu0 and cpu1 else None
     fps = [(drawn_frames(page) - n) / wall for page, n in zip(pages, drawn)]
     sim = last.t - first.t
     ticks = max(round(sim / app.cfg.sim.dt_control_s), 1)
@@ -49,7 +87,8 @@ def _window(app, seconds: float, pages=()) -> dict:
     return {"realtime_factor": sim / wall, "deadline_misses_per_s": misses / max(sim, 1e-9),
             "deadline_miss_percent": 100.0 * misses / ticks, "slips": last.slips - first.slips,
             "tick_ms_p99": float(np.nanmedian(p99)), "lag_ms_p99": float(np.nanmedian(lag)),
-            "clients": len(app.server.get_clients()), "browser_fps": float(np.median(fps)) if fps else None}
+            "clients": len(app.server.get_clients()), "browser_fps": float(np.median(fps)) if fps else None,
+            "cores": cores}
 
 
 def bench_ui(scenario: str = "gaze_occlusion", window_s: float = 20.0,
@@ -104,7 +143,8 @@ def print_ui(r: dict) -> None:
             print(f"  {pipeline:8s} {clients:16s}: RTF {w['realtime_factor']:.2f}  misses "
                   f"{w['deadline_misses_per_s']:5.1f}/s ({w['deadline_miss_percent']:4.1f} % of ticks)  "
                   f"slips {w['slips']}  loop tick p99 {w['tick_ms_p99']:.1f} ms  lag p99 {w['lag_ms_p99']:.1f} ms"
-                  + (f"  browser {w['browser_fps']:.1f} frames/s" if w.get("browser_fps") is not None else ""))
+                  + (f"  browser {w['browser_fps']:.1f} frames/s" if w.get("browser_fps") is not None else "")
+                  + ("  cores " + " ".join(f"{k} {v:.2f}" for k, v in w["cores"].items()) if w.get("cores") else ""))
 
 
 def main(argv: list[str]) -> int:

@@ -62,6 +62,16 @@ def inside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.minimum.reduce([u, width - u, v, height - v])
 
 
+# The scenario that reproduces each plotted figure of the paper; the others plot in its style.
+PAPER_FIGURES = {2: "gaze_occlusion", 4: "hand_pbvs_model_error"}
+
+
+def figure_title(cfg: RunConfig, what: str, figure: int) -> str:
+    """'<scenario>: <what> (paper Fig. N)' for the scenario of Fig. N, '(as paper Fig. N)' else."""
+    source = "paper" if PAPER_FIGURES[figure] == cfg.scenario else "as paper"
+    return f"{cfg.scenario}: {what} ({source} Fig. {figure})"
+
+
 class Scenario:
     """Balance only: stand in half-sitting (a push, if configured, is applied by the loop)."""
 
@@ -162,7 +172,7 @@ class GazeScenario(Scenario):
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
         path = Path(out_dir) / "fig2_image_error.png"
         plot_image_error(log, [m.t_s for m in cfg.target.moves], path,
-                         title=f"{cfg.scenario}: IBVS image error (paper Fig. 2)",
+                         title=figure_title(cfg, "IBVS image error", 2),
                          threshold=cfg.gaze.converged_below)
         return super().plots(log, cfg, out_dir) + [path]
 
@@ -327,7 +337,7 @@ class HandScenario(Scenario):
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
         path = Path(out_dir) / "fig4_pose_error.png"
         plot_pose_error(log, [g.t_s for g in cfg.hand.goals], path,
-                        title=f"{cfg.scenario}: PBVS pose error (paper Fig. 4)")
+                        title=figure_title(cfg, "PBVS pose error", 4))
         return super().plots(log, cfg, out_dir) + [path]
 
 

@@ -1,6 +1,8 @@
 # self_collision (issue: Sec. IV "self-collision avoidance" as a hard constraint): a hand task
 # pulls the right wrist to a goal scripted INSIDE the torso; the velocity dampers on the listed
-# body pairs (robot config self_collision_pairs) stop the arm at the safety distance.
+# body pairs (robot config self_collision_pairs) stop the arm at the safety distance; the QP then
+# twists the torso (the waist joints) out of the hand's way, as a whole-body controller may: the
+# goal is a world point, and no task holds the chest.
 # The hand task here uses the model's forward kinematics (no camera needed).
 scenario: self_collision
 duration_s: 6.0

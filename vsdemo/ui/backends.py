@@ -157,6 +157,11 @@ class ProcessBackend:
     def latest(self) -> Snapshot | None:
         return self.slot.get()
 
+    @property
+    def pid(self) -> int | None:
+        """The loop's process (None before start)."""
+        return self._proc.pid
+
     def alive(self) -> bool:
         return self._proc.is_alive()
 

@@ -4,6 +4,7 @@ Ctrl-C (exit 0); ``python -m vsdemo.ui`` for a quick start without app.py."""
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import socket
 import sys
@@ -16,6 +17,26 @@ from ..config import ConfigError, RunConfig, load_run_config
 
 if TYPE_CHECKING:
     from .viser_app import App
+
+# The UI's threads run at this nice value (or the one they started with, if higher), the loop at
+# the one it started with: when the cores are short, the loop gets the CPU first and the 3D view
+# updates later instead of the robot slowing down. Measured in session 9 (hand_pbvs_model_error,
+# one software-WebGL Chromium page, 15 s windows alternating 0 and 10 in one run): real-time factor
+# 0.92-0.97 (4-7 slips) at 0, 0.97-0.99 (1-2 slips) at 10; the UI process took 0.08-0.10 cores.
+UI_NICENESS = 10
+
+
+def yield_to_the_loop() -> None:
+    """Lower the calling thread's priority to UI_NICENESS; threads it creates afterwards inherit
+    it. On Linux a nice value is per thread: the loop (a child process spawned before, or a
+    thread created before) keeps its own. Never raises (lowering a priority needs no privilege)."""
+    if not hasattr(os, "setpriority"):  # Windows
+        return
+    try:
+        if os.getpriority(os.PRIO_PROCESS, 0) < UI_NICENESS:
+            os.setpriority(os.PRIO_PROCESS, 0, UI_NICENESS)
+    except OSError:
+        pass
 
 
 def port_available(host: str, port: int) -> bool:
@@ -67,6 +88,7 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
     try:
         sim = (ProcessBackend if backend == "process" else ThreadBackend)(cfg, runs_dir)
         sim.start()
+        yield_to_the_loop()  # before viser's threads exist: they inherit it
         server = viser.ViserServer(host=host, port=port, verbose=False)
         if server.get_port() != port:  # lost a race for the port
             print(f"error: cannot serve the UI on {host}:{port}: the port is in use; choose another "
