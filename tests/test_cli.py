@@ -135,8 +135,8 @@ def test_bench_ui_splits_the_cores_by_process_tree():
     browser when it is any other child (CPU time of the process trees, from /proc)."""
     from vsdemo.bench_ui import _cpu_seconds
 
-    burn = "import sys, time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass\nsys.stdin.read()"
-    children = [subprocess.Popen([sys.executable, "-c", burn], stdin=subprocess.PIPE) for _ in range(2)]
+    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass\ntime.sleep(60)"
+    children = [subprocess.Popen([sys.executable, "-c", burn]) for _ in range(2)]
     loop, other = children
     try:
         deadline = time.monotonic() + 30

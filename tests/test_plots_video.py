@@ -242,6 +242,9 @@ def test_only_the_scenario_of_a_paper_figure_is_titled_as_it():
 
     assert figure_title(load_run_config("gaze_occlusion"), "IBVS image error", 2) == \
         "gaze_occlusion: IBVS image error (paper Fig. 2)"
-    assert figure_title(load_run_config("fov"), "IBVS image error", 2) == "fov: IBVS image error (as paper Fig. 2)"
+    assert figure_title(load_run_config("gaze"), "IBVS image error", 2).endswith("(paper Fig. 2)")
+    assert figure_title(load_run_config("fov"), "IBVS image error", 2) == \
+        "fov: IBVS image error (in the style of paper Fig. 2)"
     assert figure_title(load_run_config("hand_pbvs_model_error"), "PBVS pose error", 4).endswith("(paper Fig. 4)")
-    assert figure_title(load_run_config("self_collision"), "PBVS pose error", 4).endswith("(as paper Fig. 4)")
+    assert figure_title(load_run_config("self_collision"), "PBVS pose error", 4).endswith(
+        "(in the style of paper Fig. 4)")

@@ -396,13 +396,14 @@ def test_ui_in_a_real_browser(browser_ui):
 
 @needs_chromium
 def test_the_ui_threads_yield_to_the_loop(browser_ui):
-    """The UI's threads (here the scene stream) run at UI_NICENESS; the loop's process keeps the
-    priority the UI was started with (it gets the CPU first when the cores are short)."""
+    """The UI's threads started after the loop (here the scene stream) run at UI_NICENESS; the
+    loop's process keeps the priority the UI was started with (it gets the CPU before them)."""
     from vsdemo.ui.server import UI_NICENESS
 
     ui, _, _ = browser_ui
     started_with = os.getpriority(os.PRIO_PROCESS, 0)  # this thread started ServedUI's thread
-    stream = next(t for t in threading.enumerate() if t.name == "vsdemo-stream")
+    stream = next((t for t in threading.enumerate() if t.name == "vsdemo-stream"), None)
+    assert stream is not None, "the UI's stream thread is not running"
     assert os.getpriority(os.PRIO_PROCESS, stream.native_id) == max(UI_NICENESS, started_with)
     assert os.getpriority(os.PRIO_PROCESS, ui.app.backend.pid) == started_with
 

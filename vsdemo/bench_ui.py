@@ -31,13 +31,14 @@ from .config import load_run_config
 def _cpu_seconds(loop_pid: int) -> dict | None:
     """CPU time [s] used so far by this process ("ui"), by the loop's process and its children
     ("loop") and by every other process this one started ("browser"), from /proc; None without
-    a /proc (not Linux). A process that has ended no longer counts."""
-    tick = os.sysconf("SC_CLK_TCK")
-    parent, cpu = {}, {}
+    a /proc (not Linux). A process that has ended no longer counts (a window in which one ends
+    comes out short)."""
     try:
+        tick = os.sysconf("SC_CLK_TCK")
         names = [d for d in os.listdir("/proc") if d.isdigit()]
-    except OSError:
+    except (AttributeError, OSError, ValueError):  # no sysconf (Windows) or no /proc
         return None
+    parent, cpu = {}, {}
     for name in names:
         try:
             with open(f"/proc/{name}/stat") as f:

@@ -19,7 +19,7 @@ from .video import Mp4Writer, write_gif
 EXTERNAL_FPS = 30.0
 EXTERNAL_SIZE_PX = (480, 360)
 EXTERNAL_EYE_M = (1.9, -1.7, 1.5)      # fixed viewpoint, front-right of the robot
-EXTERNAL_LOOK_AT_M = (0.25, 0.15, 0.75)
+EXTERNAL_LOOK_AT_M = (0.45, 0.35, 0.75)  # the robot, the wall and gaze_occlusion's target all in view
 GIF_FPS, GIF_SECONDS = 10.0, 8.0
 
 

@@ -62,13 +62,15 @@ def inside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.minimum.reduce([u, width - u, v, height - v])
 
 
-# The scenario that reproduces each plotted figure of the paper; the others plot in its style.
-PAPER_FIGURES = {2: "gaze_occlusion", 4: "hand_pbvs_model_error"}
+# The scenarios that reproduce each plotted figure of the paper (Fig. 2: the plain gaze, then
+# the target behind the wall); the others plot in its style.
+PAPER_FIGURES = {2: ("gaze", "gaze_occlusion"), 4: ("hand_pbvs_model_error",)}
 
 
 def figure_title(cfg: RunConfig, what: str, figure: int) -> str:
-    """'<scenario>: <what> (paper Fig. N)' for the scenario of Fig. N, '(as paper Fig. N)' else."""
-    source = "paper" if PAPER_FIGURES[figure] == cfg.scenario else "as paper"
+    """'<scenario>: <what> (paper Fig. N)' for a scenario of Fig. N, else '(in the style of
+    paper Fig. N)'."""
+    source = "paper" if cfg.scenario in PAPER_FIGURES[figure] else "in the style of paper"
     return f"{cfg.scenario}: {what} ({source} Fig. {figure})"
 
 
