@@ -396,15 +396,16 @@ def test_ui_in_a_real_browser(browser_ui):
 
 @needs_chromium
 def test_the_ui_threads_yield_to_the_loop(browser_ui):
-    """The UI's threads started after the loop (here the scene stream) run at UI_NICENESS; the
-    loop's process keeps the priority the UI was started with (it gets the CPU before them)."""
-    from vsdemo.ui.server import UI_NICENESS
+    """The UI's threads started after the loop (the scene stream, the snapshot receiver) run at
+    UI_NICENESS; the loop's process keeps the priority the UI was started with."""
+    from vsdemo.ui.backends import UI_NICENESS
 
     ui, _, _ = browser_ui
     started_with = os.getpriority(os.PRIO_PROCESS, 0)  # this thread started ServedUI's thread
-    stream = next((t for t in threading.enumerate() if t.name == "vsdemo-stream"), None)
-    assert stream is not None, "the UI's stream thread is not running"
-    assert os.getpriority(os.PRIO_PROCESS, stream.native_id) == max(UI_NICENESS, started_with)
+    threads = {t.name: t for t in threading.enumerate()}  # by name, the last one started
+    for name in ("vsdemo-stream", "vsdemo-snapshots"):  # the App's, the backend's receiver
+        assert name in threads, f"the UI's thread {name} is not running"
+        assert os.getpriority(os.PRIO_PROCESS, threads[name].native_id) == max(UI_NICENESS, started_with)
     assert os.getpriority(os.PRIO_PROCESS, ui.app.backend.pid) == started_with
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing as mp
+import os
 import signal
 import threading
 from pathlib import Path
@@ -14,6 +15,29 @@ from ..config import RunConfig
 from .commands import Commands, QueueCommands
 from .runner import RealTimeRunner
 from .snapshot import Snapshot
+
+
+# Once the loop's process runs, the UI process's threads drop to this nice value (or stay at the
+# one they started with, if higher), the loop's process keeps the one it started with: when the
+# cores are short, the loop gets the CPU before the UI's threads, and the 3D view updates later
+# instead of the robot slowing down (a browser is another session: its share does not change).
+# Session 9 (hand_pbvs_model_error, one software-WebGL Chromium page, 15 s windows alternating
+# 0 and 10 in one run): real-time factor 0.92-0.97 (4-7 slips) at 0, 0.97-0.99 (1-2 slips) at
+# 10 (serial camera; lockstep 0.79-0.89 against 0.83-0.93); the UI process took 0.08-0.10 cores.
+UI_NICENESS = 10
+
+
+def yield_to_the_loop() -> None:
+    """Lower the calling thread's priority to UI_NICENESS; the threads it creates afterwards
+    inherit it, and it keeps it (raising it back needs a privilege). On Linux a nice value is
+    per thread, and a child process spawned before keeps its own. Never raises."""
+    if not hasattr(os, "setpriority"):  # Windows
+        return
+    try:
+        if os.getpriority(os.PRIO_PROCESS, 0) < UI_NICENESS:
+            os.setpriority(os.PRIO_PROCESS, 0, UI_NICENESS)
+    except OSError:
+        pass
 
 
 class LatestSlot:
@@ -137,6 +161,10 @@ class ProcessBackend:
     def start(self) -> None:
         self._proc.start()
         self._send_end.close()  # the child holds the only writer: EOF when it exits
+        # The loop runs at the priority the UI started with; this thread (which goes on to
+        # create viser's server and the stream) and the receiver below yield to it. Not in
+        # ThreadBackend: a loop thread shares the GIL with the UI's threads.
+        yield_to_the_loop()
         self._thread.start()
 
     def _receive(self) -> None:

@@ -4,7 +4,6 @@ Ctrl-C (exit 0); ``python -m vsdemo.ui`` for a quick start without app.py."""
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import socket
 import sys
@@ -17,30 +16,6 @@ from ..config import ConfigError, RunConfig, load_run_config
 
 if TYPE_CHECKING:
     from .viser_app import App
-
-# The UI's server and stream threads run at this nice value (or the one they started with, if
-# higher), the loop's process at the one it started with: when the cores are short, the loop gets
-# the CPU before the UI's own threads, and the 3D view updates later instead of the robot slowing
-# down (a browser on the same machine is another session: this does not change its share).
-# Measured in session 9 (hand_pbvs_model_error, one software-WebGL Chromium page, 15 s windows
-# alternating 0 and 10 in one run): real-time factor 0.92-0.97 (4-7 slips) at 0, 0.97-0.99 (1-2
-# slips) at 10; the UI process took 0.08-0.10 cores.
-UI_NICENESS = 10
-
-
-def yield_to_the_loop() -> None:
-    """Lower the calling thread's priority to UI_NICENESS; threads it creates afterwards inherit
-    it, the calling thread keeps it (raising it back needs a privilege). On Linux a nice value is
-    per thread: a child process spawned before keeps its own. Never raises (lowering a priority
-    needs no privilege)."""
-    if not hasattr(os, "setpriority"):  # Windows
-        return
-    try:
-        if os.getpriority(os.PRIO_PROCESS, 0) < UI_NICENESS:
-            os.setpriority(os.PRIO_PROCESS, 0, UI_NICENESS)
-    except OSError:
-        pass
-
 
 def port_available(host: str, port: int) -> bool:
     """True if (host, port) can be bound now (viser would silently take the next port)."""
@@ -90,9 +65,7 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
             previous[sig] = signal.signal(sig, signal.default_int_handler)
     try:
         sim = (ProcessBackend if backend == "process" else ThreadBackend)(cfg, runs_dir)
-        sim.start()
-        if sim.name == "process":  # a loop thread would share the GIL with the lowered threads
-            yield_to_the_loop()  # before viser's threads exist: they inherit it
+        sim.start()  # the process backend lowers this thread's priority: see ProcessBackend.start
         server = viser.ViserServer(host=host, port=port, verbose=False)
         if server.get_port() != port:  # lost a race for the port
             print(f"error: cannot serve the UI on {host}:{port}: the port is in use; choose another "
