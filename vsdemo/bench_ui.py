@@ -28,6 +28,7 @@ import numpy as np
 
 from .config import load_run_config
 
+
 def _cpu_seconds(loop_pid: int) -> dict | None:
     """CPU time [s] used so far by this process ("ui"), by the loop's process and its children
     ("loop") and by every other process this one started ("browser"), from /proc; None without

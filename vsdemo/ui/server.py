@@ -17,6 +17,7 @@ from ..config import ConfigError, RunConfig, load_run_config
 if TYPE_CHECKING:
     from .viser_app import App
 
+
 def port_available(host: str, port: int) -> bool:
     """True if (host, port) can be bound now (viser would silently take the next port)."""
     try:
