@@ -654,8 +654,7 @@ class App:
             loaded = np.linalg.norm(f, axis=1) > 1.0
             if loaded.any():
                 pts = np.stack([p[loaded], p[loaded] + FORCE_ARROW_M_PER_N * f[loaded]], axis=1)
-                self.forces.points = pts.astype(np.float32)
-                self.forces.colors = np.tile(np.array((40, 90, 255), np.uint8), (len(pts), 1))
+                self.forces.points = pts.astype(np.float32)  # one colour for all, set at creation
             else:
                 self.forces.visible = False
         self.hand_gizmo.visible = s.hand_goal is not None and bool(s.toggles.get("hand"))
