@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from conftest import run_scenario
-from vsdemo.loop import signed_distance_in_polygon, support_polygon
+from vsdemo.config import load_run_config
+from vsdemo.loop import ClosedLoop, signed_distance_in_polygon, support_polygon, tilt_rad
 
 
 @pytest.mark.parametrize("command", ["torque", "position"])
@@ -41,3 +42,28 @@ def test_support_margin_of_a_known_polygon():
     assert signed_distance_in_polygon(np.array([0.5, 1.9]), hull) == pytest.approx(0.1)
     assert signed_distance_in_polygon(np.array([1.5, 1.0]), hull) == pytest.approx(-0.5)
     assert support_polygon(corners[:2]) is None  # one foot edge is no polygon
+
+
+def test_the_balance_truth_is_of_the_current_physics_state(robot):
+    """Measured when asked, once per physics state: never a step behind, never twice."""
+    loop = ClosedLoop(load_run_config("push", assignments=["push.time_s=0.0", "push.force_N=[0, 150, 0]"]), robot)
+    try:
+        before = loop.monitor.truth()
+        assert loop.monitor.truth() is before  # the same state: not measured again
+        for _ in range(20):
+            loop.step()
+        after = loop.monitor.truth()
+        assert after is not before
+        np.testing.assert_array_equal(after.com, loop.sim.com_position())
+        assert np.linalg.norm(after.com[:2] - before.com[:2]) > 1e-3  # pushed sideways
+        assert after.support_margin_m == signed_distance_in_polygon(after.com[:2], after.support_hull_xy)
+    finally:
+        loop.close()
+
+
+def test_tilt_of_a_quaternion():
+    half = np.sqrt(0.5)
+    assert tilt_rad([0.0, 0.0, 0.0, 1.0]) == 0.0
+    assert tilt_rad([0.0, 0.0, half, half]) == pytest.approx(0.0)        # a yaw: upright
+    assert tilt_rad([half, 0.0, 0.0, half]) == pytest.approx(np.pi / 2)  # a quarter roll
+    assert tilt_rad([0.0, 1.0, 0.0, 0.0]) == pytest.approx(np.pi)        # upside down

@@ -57,44 +57,51 @@ class FallStatus:
     t: float | None = None
 
 
+@dataclass(frozen=True)
+class BalanceTruth:
+    """The balance of one physics state, from the simulator's ground truth."""
+    com: np.ndarray                      # the true CoM, world [m]
+    support_hull_xy: np.ndarray | None   # hull of the sole corners touching the ground (< 3: None)
+    support_margin_m: float              # signed distance of the CoM's ground projection in it
+    foot_slip_m: float                   # largest horizontal displacement of a sole centre since the start
+
+
 class BalanceMonitor:
-    """Ground truth of balance, each tick: fall detection, foot slip (horizontal displacement of
-    the sole centres since the start), true CoM, the support polygon and the CoM's margin in it."""
+    """Ground truth of balance: fall detection each tick; the true CoM, the support polygon, the
+    CoM's margin in it and the foot slip (:meth:`truth`) when asked, once per physics state. A
+    log asks every tick, the UI a few times a second: measured every tick, they took 0.24 ms of
+    the hand scenario's 5 ms period in the UI (session 10)."""
 
     def __init__(self, sim: Simulation, cfg: RunConfig):
         self.sim = sim
         self.cfg = cfg
         self.fall = FallStatus()
         self._sole_start = sim.sole_centers()
-        self.foot_slip_m = 0.0
-        self._measure_support()
 
     def update(self, state: SimState) -> None:
-        sim = self.sim
-        self.foot_slip_m = max(
-            float(np.linalg.norm((p - self._sole_start[foot])[:2])) for foot, p in sim.sole_centers().items()
-        )
-        self._measure_support()
         if self.fall.fell:
             return
         z = state.q[2]
         lo, hi = self.cfg.sim.fall_base_height_band_m
-        up = _rotate_z_axis(state.q[3:7])
-        tilt = float(np.arccos(np.clip(up[2], -1.0, 1.0)))
+        tilt = tilt_rad(state.q[3:7])
         if not lo <= z <= hi:
             self.fall = FallStatus(True, f"base height {z:.3f} m outside [{lo}, {hi}]", state.t)
         elif tilt > self.cfg.sim.fall_max_tilt_rad:
             self.fall = FallStatus(True, f"base tilt {tilt:.2f} rad", state.t)
-        elif sim.non_foot_ground_contact():
+        elif self.sim.non_foot_ground_contact():
             self.fall = FallStatus(True, "a body other than the feet touched the ground", state.t)
 
-    def _measure_support(self) -> None:
-        """The true CoM, the support polygon (the hull of the sole corners touching the ground,
-        None with fewer than 3) and the signed distance [m] of the CoM's ground projection in it."""
-        self.com = self.sim.com_position()
-        self.support_hull_xy = support_polygon(self.sim.sole_corner_positions_in_contact()[:, :2])
-        self.support_margin_m = (-np.inf if self.support_hull_xy is None
-                                 else signed_distance_in_polygon(self.com[:2], self.support_hull_xy))
+    def truth(self) -> BalanceTruth:
+        """The balance of the simulator's current physics state."""
+        return self.sim.query("balance", self._measure)
+
+    def _measure(self) -> BalanceTruth:
+        sim = self.sim
+        com = sim.com_position()
+        hull = support_polygon(sim.sole_corner_positions_in_contact()[:, :2])
+        margin = -np.inf if hull is None else signed_distance_in_polygon(com[:2], hull)
+        slip = max(float(np.linalg.norm((p - self._sole_start[foot])[:2])) for foot, p in sim.sole_centers().items())
+        return BalanceTruth(com, hull, margin, slip)
 
 
 def support_polygon(points_xy: np.ndarray) -> np.ndarray | None:
@@ -116,9 +123,10 @@ def signed_distance_in_polygon(p: np.ndarray, polygon: np.ndarray) -> float:
     return -outside
 
 
-def _rotate_z_axis(quat_xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = quat_xyzw
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+def tilt_rad(quat_xyzw) -> float:
+    """Angle [rad] between a body's z axis, rotated by the quaternion, and the world's z axis."""
+    x, y = float(quat_xyzw[0]), float(quat_xyzw[1])
+    return math.acos(min(max(1.0 - 2.0 * (x * x + y * y), -1.0), 1.0))  # the rotated z axis's z
 
 
 class ClosedLoop:

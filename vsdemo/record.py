@@ -113,21 +113,21 @@ class Recorder:
         loop = self.loop
         if (loop.tick - 1) % self.decimation:
             return
-        state, command, mon = loop.last_state, loop.last_command, loop.monitor
+        state, command, balance = loop.last_state, loop.last_command, loop.monitor.truth()
         timing = loop.controller.stats.timings[-1]
         row = {
             "q": state.q,
             "v": state.v,
             "base_pose": state.q[:7],
             "com_m": loop.controller.state.com,
-            "com_true_m": mon.com,
+            "com_true_m": balance.com,
             "forces_N": command.forces_N,
             "qp.ok": bool(command.ok),
             "qp.solve_ms": timing.solve_s * 1e3,
             "tick_ms": timing.total_s * 1e3,
-            "truth.foot_slip_m": mon.foot_slip_m,
-            "truth.support_margin_m": mon.support_margin_m,
-            "truth.fell": mon.fall.fell,
+            "truth.foot_slip_m": balance.foot_slip_m,
+            "truth.support_margin_m": balance.support_margin_m,
+            "truth.fell": loop.monitor.fall.fell,
             "camera.frame": bool(loop.camera_frame_this_tick),
             "camera.image_age_ms": loop.camera_image_age_s * 1e3,
         }

@@ -45,7 +45,7 @@ class Simulation:
         self.dt = cfg.sim.dt_control_s
         self.substeps = cfg.sim.physics_substeps
         self._physics_steps = 0
-        self._queries: dict = {}  # this physics state's PyBullet queries (see _query)
+        self._queries: dict = {}  # this physics state's queries (see query)
         self.client = pybullet.connect(pybullet.DIRECT)
         p = self._p = _Client(self.client)
         p.setGravity(0, 0, -9.81)
@@ -132,8 +132,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ sensors
 
-    def _query(self, key, compute):
-        """A PyBullet query of the current physics state, asked once: the force sensors and the
+    def query(self, key, compute):
+        """``compute()`` of the current physics state, asked once: the force sensors and the
         balance monitor read the same ground contacts three times a tick, and the true CoM and
         the feet's and camera's frames come from one forward-kinematics pass (it was one pass for
         the CoM and one per link frame asked: the monitor took 188 µs a tick on gaze_occlusion,
@@ -144,12 +144,12 @@ class Simulation:
         return value
 
     def _ground_contacts(self) -> tuple:
-        return self._query("contacts", lambda: self._p.getContactPoints(bodyA=self.body, bodyB=self.ground))
+        return self.query("contacts", lambda: self._p.getContactPoints(bodyA=self.body, bodyB=self.ground))
 
     def _link_states(self) -> tuple:
         """Every link's state after one forward-kinematics pass (the CoM and each link frame:
         one call instead of one tree walk per link asked)."""
-        return self._query("link_states", lambda: self._p.getLinkStates(
+        return self.query("link_states", lambda: self._p.getLinkStates(
             self.body, self._all_links, computeForwardKinematics=1))
 
     def read_state(self) -> SimState:
@@ -206,7 +206,7 @@ class Simulation:
         def compute():
             state = self._link_states()[link_id]  # PyBullet's link i is joint i's child
             return pin.XYZQUATToSE3(np.concatenate([state[4], state[5]]))
-        return self._query(("link", link_id), compute).copy()
+        return self.query(("link", link_id), compute).copy()
 
     def frame_placement(self, name: str) -> pin.SE3:
         """World pose of any URDF link's frame, merged ones included (ground truth)."""

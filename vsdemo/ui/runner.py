@@ -133,7 +133,10 @@ class RealTimeRunner:
         self.hand_watch = ConvergenceWatch()  # the hand, against goal moves
 
     def stats(self) -> dict:
-        ticks = np.asarray(self.tick_s) * 1e3
+        # One quantile call for both tick figures, from arrays built once: 40 times a second this
+        # took 0.17 ms with a median and two percentiles of the deques, 0.09 ms so (session 10).
+        tick_median_ms, tick_p99_ms = (np.quantile(np.fromiter(self.tick_s, float), (0.5, 0.99)) * 1e3
+                                       if self.tick_s else (math.nan, math.nan))
         now = time.perf_counter()
         while self.miss_times and self.miss_times[0] < now - 1.0:
             self.miss_times.popleft()
@@ -144,10 +147,8 @@ class RealTimeRunner:
                 rtf = (s1 - s0) / (w1 - w0)
         return dict(
             rtf=rtf, deadline_misses=self.deadline_misses, misses_last_s=len(self.miss_times),
-            lag_ms_p99=float(np.percentile(self.lag_s, 99)) * 1e3 if self.lag_s else float("nan"),
-            slips=self.slips,
-            tick_ms_median=float(np.median(ticks)) if len(ticks) else float("nan"),
-            tick_ms_p99=float(np.percentile(ticks, 99)) if len(ticks) else float("nan"),
+            lag_ms_p99=float(np.quantile(np.fromiter(self.lag_s, float), 0.99)) * 1e3 if self.lag_s else math.nan,
+            slips=self.slips, tick_ms_median=float(tick_median_ms), tick_ms_p99=float(tick_p99_ms),
         )
 
     # ------------------------------------------------------------------ building

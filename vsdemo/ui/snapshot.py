@@ -204,12 +204,12 @@ def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
 
 
 def fill_balance(loop, s: Snapshot) -> None:
-    monitor = loop.monitor  # measured this tick
-    s.com_m = monitor.com.copy()
-    if monitor.support_hull_xy is not None:
-        s.support_hull_xy = monitor.support_hull_xy.copy()
-        s.balance_margin_m = monitor.support_margin_m
-    s.fell, s.fall_reason = monitor.fall.fell, monitor.fall.reason
+    balance = loop.monitor.truth()  # of this tick's physics state
+    s.com_m = balance.com.copy()
+    if balance.support_hull_xy is not None:
+        s.support_hull_xy = balance.support_hull_xy.copy()
+        s.balance_margin_m = balance.support_margin_m
+    s.fell, s.fall_reason = loop.monitor.fall.fell, loop.monitor.fall.reason
 
 
 def fill_contacts(loop, s: Snapshot) -> None:
