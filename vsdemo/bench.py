@@ -65,7 +65,7 @@ def tick_split(scenario: str, duration_s: float) -> tuple[dict, float]:
     t0 = time.perf_counter()
     for _ in range(n):
         loop.step()
-        loop.monitor.truth()  # a recorded run's log asks for it every tick (and the monitor measured it so until session 10)
+        loop.monitor.truth()  # as a recorded run's log does (and the monitor did, before session 10)
     wall = time.perf_counter() - t0
     T = loop.controller.stats.timings.array()  # model, assembly, solve [s]
     split = {

@@ -134,10 +134,11 @@ class Simulation:
 
     def query(self, key, compute):
         """``compute()`` of the current physics state, asked once: the force sensors and the
-        balance monitor read the same ground contacts three times a tick, and the true CoM and
+        balance monitor read the same ground contacts several times a tick, and the true CoM and
         the feet's and camera's frames come from one forward-kinematics pass (it was one pass for
         the CoM and one per link frame asked: the monitor took 188 µs a tick on gaze_occlusion,
-        now 173, logs bitwise the same). Forgotten at every step and reset."""
+        now 173, logs bitwise the same); the monitor's balance truth is one too. Forgotten at
+        every step and reset."""
         value = self._queries.get(key)
         if value is None:
             value = self._queries[key] = compute()
