@@ -291,6 +291,10 @@ def test_pose_Le_and_rate_match_finite_differences():
         np.testing.assert_allclose(Le(0.0) @ v_p, central_diff(e), atol=TOL)
         Le_dot = F.pose_interaction_matrix_rate(T0.rotation, tu0, v_p)
         np.testing.assert_allclose(Le_dot, central_diff(Le), atol=TOL)
+        # the caller's θu̇ (the last rows of Le v_p, as the PBVS task passes it): the same matrix
+        np.testing.assert_allclose(
+            F.pose_interaction_matrix_rate(T0.rotation, tu0, v_p, theta_u_dot=(Le(0.0) @ v_p)[3:]), Le_dot,
+            rtol=1e-14, atol=1e-15)
 
         h = 1e-4
         e_ddot_fd = (e(h) - 2.0 * e(0.0) + e(-h)) / h**2

@@ -304,15 +304,18 @@ def pose_interaction_matrix(R_d_p, theta_u_vec) -> np.ndarray:
     return L
 
 
-def pose_interaction_matrix_rate(R_d_p, theta_u_vec, v_p) -> np.ndarray:
+def pose_interaction_matrix_rate(R_d_p, theta_u_vec, v_p, theta_u_dot=None) -> np.ndarray:
     """L̇e (6x6) of pose_interaction_matrix along the twist v_p = [v; ω] of p in p's frame.
 
         L̇e = [ ᵈR_p[ω]×   0                           ]
              [ 0          L̇_θu(θu, L_θu ω)            ]
+
+    theta_u_dot: L_θu ω if the caller has it (the last 3 entries of Le v_p), else computed.
     """
     _, omega_p = _twist(v_p)
     L_dot = np.zeros((6, 6))
     L_dot[:3, :] = translation_interaction_matrix_rate(R_d_p, omega_p)
-    theta_u_dot = theta_u_interaction_matrix(theta_u_vec) @ omega_p
+    if theta_u_dot is None:
+        theta_u_dot = theta_u_interaction_matrix(theta_u_vec) @ omega_p
     L_dot[3:, 3:] = theta_u_interaction_matrix_rate(theta_u_vec, theta_u_dot)
     return L_dot

@@ -51,8 +51,9 @@ class PoseTask(VisualTask):
         Jp = state.jacobian(self.frame_id, LOCAL)
         v_p = Jp @ state.v
         Le = pose_interaction_matrix(R_d_p, e[3:])
+        e_dot = Le @ v_p
         drift = Le @ state.spatial_drift(self.frame_id, LOCAL)
         if self.use_Le_dot:
-            drift = drift + pose_interaction_matrix_rate(R_d_p, e[3:], v_p) @ v_p
-        acc = tracking_acceleration(self.kp, self.kd, 0.0, e, 0.0, Le @ v_p)
+            drift = drift + pose_interaction_matrix_rate(R_d_p, e[3:], v_p, theta_u_dot=e_dot[3:]) @ v_p
+        acc = tracking_acceleration(self.kp, self.kd, 0.0, e, 0.0, e_dot)
         return Le @ Jp, acc - drift
