@@ -84,6 +84,15 @@ def start_ui_process(port: int) -> subprocess.Popen:
     raise AssertionError("the UI printed no URL within 90 s")
 
 
+def test_wait_for_takes_numpys_false_as_not_yet():
+    """``a[2] > b and a`` is numpy's False until the comparison holds: not a value to return."""
+    values = iter([np.False_, None, False, np.array([1.0, 2.0])])
+    np.testing.assert_array_equal(wait_for(lambda: next(values), 5.0, "a value", interval_s=0.0), [1.0, 2.0])
+    assert wait_for(lambda: 0, 5.0, "zero") == 0  # 0 is a value
+    with pytest.raises(TimeoutError, match="numpy's True"):
+        wait_for(lambda: np.False_, 0.05, "numpy's True", interval_s=0.01)
+
+
 def test_port_in_use_is_one_line_exit_2_and_ctrl_c_exits_0():
     port = free_port()
     proc = start_ui_process(port)
@@ -314,7 +323,7 @@ def test_ui_in_a_real_browser(browser_ui):
             page.mouse.move(*(tip + direction * step_px))
         page.mouse.up()
         log("dragged")
-        moved = poll(lambda: ui.snapshot().target_m[2] - target_before[2] > 0.05 and ui.snapshot().target_m,
+        moved = poll(lambda: (s := ui.snapshot()).target_m[2] - target_before[2] > 0.05 and s.target_m,
                      20, "the target to move up in the simulation")
         t_moved = ui.snapshot().t
         assert np.linalg.norm(moved[:2] - target_before[:2]) < 0.02  # along z only

@@ -14,6 +14,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..config import RunConfig
 
 CHROMIUM = "/usr/bin/chromium"
@@ -69,11 +71,12 @@ def free_port() -> int:
 
 def wait_for(predicate, timeout_s: float, what: str, interval_s: float = 0.1, detail=None):
     """The first value of predicate() that is not None/False; TimeoutError after timeout_s.
-    Anything else is a value, 0, "" and {} too: a predicate says "not yet" with None or False."""
+    Anything else is a value, 0, "" and {} too: a predicate says "not yet" with None or False
+    (numpy's False too: ``a[2] > b and a`` is numpy's False while a comparison fails)."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = predicate()
-        if value is not None and value is not False:
+        if value is not None and not (isinstance(value, (bool, np.bool_)) and not value):
             return value
         if time.monotonic() > deadline:
             extra = f": {detail()}" if detail is not None else ""
