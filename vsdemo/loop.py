@@ -92,8 +92,8 @@ class BalanceMonitor:
             self.fall = FallStatus(True, "a body other than the feet touched the ground", state.t)
 
     def truth(self) -> BalanceTruth:
-        """The balance of the simulator's current physics state."""
-        return self.sim.query("balance", self._measure)
+        """The balance of the simulator's current physics state (shared by all who ask: read-only)."""
+        return self.sim.query(("balance", self), self._measure)
 
     def _measure(self) -> BalanceTruth:
         sim = self.sim
@@ -101,6 +101,9 @@ class BalanceMonitor:
         hull = support_polygon(sim.sole_corner_positions_in_contact()[:, :2])
         margin = -np.inf if hull is None else signed_distance_in_polygon(com[:2], hull)
         slip = max(float(np.linalg.norm((p - self._sole_start[foot])[:2])) for foot, p in sim.sole_centers().items())
+        for array in (com, hull):
+            if array is not None:
+                array.setflags(write=False)
         return BalanceTruth(com, hull, margin, slip)
 
 

@@ -133,12 +133,13 @@ class Simulation:
     # ------------------------------------------------------------------ sensors
 
     def query(self, key, compute):
-        """``compute()`` of the current physics state, asked once: the force sensors and the
-        balance monitor read the same ground contacts several times a tick, and the true CoM and
-        the feet's and camera's frames come from one forward-kinematics pass (it was one pass for
-        the CoM and one per link frame asked: the monitor took 188 µs a tick on gaze_occlusion,
-        now 173, logs bitwise the same); the monitor's balance truth is one too. Forgotten at
-        every step and reset."""
+        """``compute()`` of the current physics state, computed on the first ask of ``key`` and
+        kept until the next step or reset (``compute`` must not return None). Why: the force
+        sensors and the balance monitor read the same ground contacts several times a tick, and
+        the true CoM and the feet's and camera's frames come from one forward-kinematics pass (it
+        was one pass for the CoM and one per link frame asked: the monitor took 188 µs a tick on
+        gaze_occlusion, now 173, logs bitwise the same); the monitor's balance truth is one such
+        query."""
         value = self._queries.get(key)
         if value is None:
             value = self._queries[key] = compute()
@@ -293,19 +294,21 @@ class Simulation:
 
     def step(self) -> None:
         """Advance one control period (``physics_substeps`` physics steps)."""
-        for _ in range(self.substeps):
-            if self._external_force is not None:
-                force, until = self._external_force
-                if self.t < until - 1e-9:
-                    pos = self._p.getLinkState(self.body, self.torso_link_id)[0]
-                    self._p.applyExternalForce(
-                        self.body, self.torso_link_id, force.tolist(), pos, pybullet.WORLD_FRAME
-                    )
-                else:
-                    self._external_force = None
-            self._p.stepSimulation()
-            self._physics_steps += 1
-        self._queries.clear()
+        try:
+            for _ in range(self.substeps):
+                if self._external_force is not None:
+                    force, until = self._external_force
+                    if self.t < until - 1e-9:
+                        pos = self._p.getLinkState(self.body, self.torso_link_id)[0]
+                        self._p.applyExternalForce(
+                            self.body, self.torso_link_id, force.tolist(), pos, pybullet.WORLD_FRAME
+                        )
+                    else:
+                        self._external_force = None
+                self._p.stepSimulation()
+                self._physics_steps += 1
+        finally:  # a failed step too: the queries were of a state that is gone
+            self._queries.clear()
 
     def close(self) -> None:
         if pybullet.isConnected(self.client):

@@ -134,7 +134,7 @@ class RealTimeRunner:
 
     def stats(self) -> dict:
         # One quantile call for both tick figures, from arrays built once: 40 times a second this
-        # took 0.17 ms with a median and two percentiles of the deques, 0.09 ms so (session 10).
+        # took 0.17 ms with a median and two percentiles of the deques, 0.09 ms with one call (session 10).
         tick_median_ms, tick_p99_ms = (np.quantile(np.fromiter(self.tick_s, float), (0.5, 0.99)) * 1e3
                                        if self.tick_s else (math.nan, math.nan))
         now = time.perf_counter()

@@ -72,7 +72,7 @@ def free_port() -> int:
 def wait_for(predicate, timeout_s: float, what: str, interval_s: float = 0.1, detail=None):
     """The first value of predicate() that is not None/False; TimeoutError after timeout_s.
     Anything else is a value, 0, "" and {} too: a predicate says "not yet" with None or False
-    (numpy's False too: ``a[2] > b and a`` is numpy's False while a comparison fails)."""
+    (numpy's False too: ``a[2] > b and a`` is numpy's False while the comparison is false)."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = predicate()
