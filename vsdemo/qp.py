@@ -249,11 +249,11 @@ class DaqpSolver:
         x_full = np.empty(n)
         x_full[:k], x_full[k:] = x, p.lb[k:]
         duals = None
-        if "lam" in info:
+        if "lam" in info and (k == n or self.full_duals):  # else the controller does not need them
             lam = np.asarray(info["lam"], dtype=float)
             if k == n:
                 duals = lam
-            elif self.full_duals:  # an eliminated variable's bound takes what stationarity leaves
+            else:  # an eliminated variable's bound takes what stationarity leaves
                 duals = np.empty(n + len(p.l))
                 duals[:k], duals[n:] = lam[:k], lam[k:]
                 duals[k:n] = -(p.H[k:] @ x_full + p.g[k:] + duals[n:] @ p.A[:, k:])
