@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Make docs/ui.png: a screenshot of the web UI (robot, camera panel, controls) for the README.
 
-    python scripts/ui_screenshot.py [--out docs/ui.png] [--scenario gaze_occlusion] [--at 6]
+    python scripts/ui_screenshot.py [--out docs/ui.png] [--scenario gaze_occlusion] [--at 9]
 
 Serves the UI (vsdemo.ui.run_ui, its loop in a child process as in ``python app.py``) on a
 free local port, opens it in Debian's headless Chromium (/usr/bin/chromium driven by Python
@@ -22,13 +22,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 def main() -> int:
-    p = argparse.ArgumentParser()
-    p.add_argument("--out", type=Path, default=ROOT / "docs" / "ui.png")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", type=Path, default=ROOT / "docs" / "ui.png",
+                   help="the PNG to write (the default is the README's picture, tracked in git)")
     p.add_argument("--scenario", default="gaze_occlusion", help="the UI's default (python app.py)")
     p.add_argument("--at", type=float, default=9.0,
                    help="simulated seconds after Play script (gaze_occlusion: the target is past the wall edge)")
-    p.add_argument("--width", type=int, default=1600)
-    p.add_argument("--height", type=int, default=1000)
+    p.add_argument("--width", type=int, default=1600, help="browser page width [px]")
+    p.add_argument("--height", type=int, default=1000, help="browser page height [px]")
     args = p.parse_args()
     from vsdemo.config import load_run_config
     from vsdemo.ui.served import ServedUI, chromium_missing, launch_chromium, wait_for

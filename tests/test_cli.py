@@ -36,16 +36,29 @@ BAD_INPUTS = [
     (["--headless", "--robot", "nao", "--out", "{tmp}/o"], "unknown robot 'nao'"),
     (["--headless", "--duration", "ten", "--out", "{tmp}/o"], "argument --duration: invalid float value"),
     (["--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+    (["--runs", "{tmp}/afile"], "--runs {tmp}/afile: exists and is not a folder"),
+    (["--headless", "--set", "sim.command=position", "--out", "{tmp}/o"],
+     "sim.command: position needs physics steps of at most 1 ms, got 5 ms; set sim.physics_substeps >= 5"),
+    (["--headless", "--set", "controller=1", "--out", "{tmp}/o"], "error: controller: expected a mapping, got int"),
+    (["--headless", "--set", "=3", "--out", "{tmp}/o"], "expected FIELD=VALUE, FIELD like controller.com.kp"),
+    (["--headless", "--set", "controller..kp=3", "--out", "{tmp}/o"], "expected FIELD=VALUE"),
+    (["--headless", "--seed", "-3", "--out", "{tmp}/o"], "seed: must be >= 0, got -3"),
+    (["--headless", "--config", "{tmp}", "--out", "{tmp}/o"], "is a folder, not a config file"),
+    (["--out", "{tmp}/o", "--video"], "--out, --video: for recorded runs only, add --headless"),
+    (["--scenario", "gaze", "--duration", "3"], "--duration: for recorded runs only, add --headless"),
+    (["report"], "usage: python app.py report DIR"),
+    (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]
 
 
 @pytest.mark.parametrize("args,message", BAD_INPUTS, ids=[m for _, m in BAD_INPUTS])
 def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
+    (tmp_path / "afile").write_text("")
     r = run_app(*[a.replace("{tmp}", str(tmp_path)) for a in args])
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    assert message in lines[0]
+    assert message.replace("{tmp}", str(tmp_path)) in lines[0]
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()  # nothing written on bad input
 
@@ -64,6 +77,17 @@ def test_non_empty_out_dir_is_never_overwritten(tmp_path):
     r = run_app("--headless", "--duration", "0.05", "--out", str(out))
     assert r.returncode == 2 and "not empty" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+@pytest.mark.parametrize("command", ["report", "compare"])
+def test_results_commands_have_help(command):
+    r = run_app(command, "--help")
+    assert r.returncode == 0 and r.stdout.startswith(f"usage: python app.py {command} ") and not r.stderr
+
+
+def test_help_names_the_results_commands():
+    r = run_app("--help")
+    assert r.returncode == 0 and "python app.py report DIR" in r.stdout and "python app.py compare DIR1 DIR2" in r.stdout
 
 
 def test_list_scenarios():

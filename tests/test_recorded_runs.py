@@ -123,6 +123,11 @@ def test_rerun_from_saved_config_reproduces_the_summary(tmp_path):
     assert (first / "balance.png").is_file()
     for key in ("max_foot_slip_m", "min_support_margin_m", "max_com_error_m", "qp_failures", "fell"):
         assert after[key] == pytest.approx(before[key]), key
+    # ...even without summary.json: the run judged again, complete as its log runs to the end
+    (first / "summary.json").unlink()
+    assert app("report", str(first)).returncode == 0
+    again = json.loads((first / "summary.json").read_text())
+    assert again["complete"] and again["success"] == before["success"] and before["success"]["passed"]
 
 
 def start_run(out: Path, duration: float) -> subprocess.Popen:
@@ -151,13 +156,15 @@ def test_sigkill_leaves_a_readable_log(tmp_path):
     assert not (out / "summary.json").exists() or json.loads((out / "summary.json").read_text())
 
 
-def test_sigint_finishes_summary_and_figures(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_stop_signal_finishes_summary_and_figures(tmp_path, sig):
     out = tmp_path / "interrupted"
     proc = start_run(out, 60.0)
     wait_for_chunks(out, 2, proc)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    proc.send_signal(sig)
+    stdout, err = proc.communicate(timeout=120)
     assert "Traceback" not in err, err
+    assert proc.returncode == 1 and "stopped (interrupted)" in stdout, stdout
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is False and s["stopped_reason"] == "interrupted"
     assert 2.0 <= s["sim_time_s"] < 60.0
@@ -196,3 +203,33 @@ def test_lockstep_pipeline_is_deterministic_and_converges(tmp_path):
     assert np.all(np.isnan(log["camera.image_age_ms"][~log["camera.frame"]]))
     np.testing.assert_allclose(age_ms[1:], np.diff(t_frames) * 1e3, atol=1e-9)  # taken one frame before
     assert set(np.round(age_ms, 6)) <= {30.0, 35.0} and summary["camera"]["image_age_ms"]["max"] == pytest.approx(35.0)
+
+
+def test_the_gaze_settling_criterion_says_when_a_run_is_too_short_to_show_it():
+    from vsdemo.scenarios import VisibilityScenario
+
+    def failures(end_s, converged_s, error_range):
+        return VisibilityScenario.success_failures({
+            "scenario": "gaze_occlusion", "fell": False, "qp_failures": 0, "sim_time_s": end_s,
+            "tasks": {"gaze": {"time_to_converge_s": [converged_s], "move_times_s": [0.0],
+                               "error_range_last_2s": error_range}},
+            "constraints": {"occlusion": {"enabled": True, "max_violation_px": 0.0,
+                                          "occluded_frames_after_first_convergence": 0}},
+        })
+
+    assert failures(12.0, 2.085, 1e-4) == []
+    assert failures(12.0, 2.085, 0.1398) == ["gaze did not settle: error range 0.14 over the last 2 s"]
+    assert failures(4.0, 2.085, 0.1398) == [
+        "gaze settling not shown: the run ends 1.92 s after the first convergence, the criterion needs the last 2 s"]
+    assert failures(12.0, None, 0.1398) == ["gaze never converged"]
+
+
+def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
+    from vsdemo.headless import compare
+
+    for name, slip in (("a", 0.001), ("b", 0.003), ("c", 0.001)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps({"max_foot_slip_m": slip, "fell": False}))
+    table = compare(tmp_path / "a", tmp_path / "b").splitlines()
+    assert len(table) == 2 and table[1].split()[0] == "max_foot_slip_m" and table[1].split()[-1] == "+0.002"
+    assert compare(tmp_path / "a", tmp_path / "c") == "no metric differs (the joint angles are not compared)"

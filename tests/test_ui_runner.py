@@ -205,6 +205,21 @@ def test_recorded_session_replays_headless_tick_for_tick(recorded_session):
     assert recorded_session["replay"]["complete"] and not recorded_session["replay"]["fell"]
 
 
+def test_record_into_an_unusable_folder_is_a_notice(tmp_path):
+    """--runs naming a file (or a path below one): the Record button says so and nothing breaks."""
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    cfg = load_run_config("stand", assignments=LIGHT)
+    r = RealTimeRunner(cfg, Commands(), lambda s: None, threading.Event(), runs_dir=blocker / "runs")
+    assert r.build()
+    r.commands.event("record", True)
+    step(r, 3)
+    assert r.recording is None and r.error == ""
+    assert r.notice.startswith("cannot record: --runs ") and "cannot create" in r.notice, r.notice
+    assert r.loop.tick == 3  # the loop runs on
+    r.loop.close()
+
+
 def test_convergence_watch_says_not_converging_after_an_unreachable_move():
     from vsdemo.ui.snapshot import NOT_CONVERGING_AFTER_S, ConvergenceWatch
 

@@ -18,8 +18,22 @@ class _Parser(argparse.ArgumentParser):
         print(f"error: {message}", file=sys.stderr)
         sys.exit(EXIT_USAGE)
 
+RESULTS_USAGE = {"report": "report DIR", "compare": "compare DIR1 DIR2"}
+RESULTS_HELP = {
+    "report": "recompute summary.json and the figures from the run's log",
+    "compare": "print the summary metrics that differ between two runs",
+}
+EPILOG = f"""Without --headless: the web UI at the printed URL (scenario {UI_DEFAULT_SCENARIO} unless
+--scenario). With --headless: one recorded run into --out (scenario stand unless --scenario).
+
+On recorded runs:
+  python app.py {RESULTS_USAGE["report"]:<18} {RESULTS_HELP["report"]}
+  python app.py {RESULTS_USAGE["compare"]:<18} {RESULTS_HELP["compare"]}"""
+
+
 def make_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="app.py", description="Visual servoing in a whole-body QP (Agravante et al., RA-L 2017).")
+    p = _Parser(prog="app.py", description="Visual servoing in a whole-body QP (Agravante et al., RA-L 2017).",
+                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--headless", action="store_true", help="run a scenario without UI and record it")
     p.add_argument("--scenario", help="scenario name (see --list-scenarios)")
     p.add_argument("--list-scenarios", action="store_true", help="print the scenarios and exit")
@@ -41,18 +55,21 @@ def make_parser() -> argparse.ArgumentParser:
 
 def _results_command(argv: list[str]) -> int:
     """``report DIR`` and ``compare DIR1 DIR2``."""
-    from .headless import compare, report
-
     command, dirs = argv[0], argv[1:]
+    usage = f"usage: python app.py {RESULTS_USAGE[command]}"
+    if dirs in (["-h"], ["--help"]):
+        print(f"{usage}\n\n{RESULTS_HELP[command]}")
+        return 0
     wanted = {"report": 1, "compare": 2}[command]
     if len(dirs) != wanted or any(d.startswith("-") for d in dirs):
-        usage = "report DIR" if command == "report" else "compare DIR1 DIR2"
-        print(f"error: usage: python app.py {usage}", file=sys.stderr)
+        print(f"error: {usage}", file=sys.stderr)
         return EXIT_USAGE
     for d in dirs:
         if not (Path(d) / "summary.json").is_file() and not (Path(d) / "log").is_dir():
             print(f"error: {d}: not a recorded run (no summary.json or log/)", file=sys.stderr)
             return EXIT_USAGE
+    from .headless import compare, report  # (imports the simulator: after the usage checks)
+
     try:
         if command == "report":
             summary = report(Path(dirs[0]))
@@ -68,9 +85,15 @@ def _results_command(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv and argv[0] in ("report", "compare"):
+    if argv and argv[0] in RESULTS_USAGE:
         return _results_command(argv)
-    args = make_parser().parse_args(argv)
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    headless_only = [flag for flag, given in (("--out", args.out is not None), ("--overwrite", args.overwrite),
+                                              ("--video", args.video), ("--duration", args.duration is not None),
+                                              ("--quiet", args.quiet)) if given]
+    if headless_only and not args.headless:
+        parser.error(f"{', '.join(headless_only)}: for recorded runs only, add --headless (the UI ignores them)")
     try:
         if args.list_scenarios:
             for name in available_scenarios():
@@ -96,10 +119,16 @@ def main(argv: list[str] | None = None) -> int:
             from .headless import run_headless
 
             summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video)
-            verdict = "passed" if summary["success"]["passed"] else "FAILED: " + "; ".join(summary["success"]["failures"])
+            failures = "; ".join(summary["success"]["failures"])
+            if summary["complete"]:
+                verdict = "success " + (f"FAILED: {failures}" if failures else "passed")
+            else:  # a partial run is not judged as passed
+                verdict = f"stopped ({summary['stopped_reason']})" + (f", FAILED: {failures}" if failures else "")
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
-                  f"RTF {summary['realtime_factor']:.2f}, success {verdict}")
+                  f"RTF {summary['realtime_factor']:.2f}, {verdict}")
             return 0 if summary["complete"] else 1
+        if args.runs.exists() and not args.runs.is_dir():  # else the Record button would fail
+            raise OutputDirError(f"--runs {args.runs}: exists and is not a folder")
         from .ui import run_ui
 
         return run_ui(cfg, args.host, args.port, runs_dir=args.runs)

@@ -13,6 +13,7 @@ Every error is a :class:`ConfigError` whose message is one line naming the field
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -308,6 +309,8 @@ class RunConfig:
 
 def read_yaml(path: Path) -> dict:
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder, not a config file")
     if not path.is_file():
         raise ConfigError(f"{path}: no such config file")
     try:
@@ -341,6 +344,8 @@ def apply_overrides(data: dict, assignments: list[str]) -> dict:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
         key, raw = item.split("=", 1)
+        if not all(part.strip() for part in key.split(".")):
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, FIELD like controller.com.kp")
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError:
@@ -355,7 +360,7 @@ def apply_overrides(data: dict, assignments: list[str]) -> dict:
 def build(cls: type, data: Any, path: str = ""):
     """Validate ``data`` against dataclass ``cls`` (types, ranges, no unknown/missing keys)."""
     if not isinstance(data, dict):
-        raise ConfigError(f"{path or 'config'}: expected a mapping, got {type(data).__name__}")
+        raise ConfigError(f"{path.rstrip('.') or 'config'}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
@@ -430,6 +435,8 @@ def _check_range(field: dataclasses.Field, value: Any, path: str) -> None:
     if not meta or not isinstance(value, (int, float)):
         return
     lo, hi, lo_open = meta["lo"], meta["hi"], meta["lo_open"]
+    if isinstance(value, int):  # an integer field: its bounds said as integers (">= 0", not ">= 0.0")
+        lo, hi = (b if b is None or b != int(b) else int(b) for b in (lo, hi))
     below = lo is not None and (value <= lo if lo_open else value < lo)
     above = hi is not None and value > hi
     if not (below or above):
@@ -450,6 +457,12 @@ def _check_relations(cfg: RunConfig) -> None:
         raise ConfigError(
             "controller.joint_limits.safety_fraction: must be < interactive_fraction "
             f"({jl.interactive_fraction}), got {jl.safety_fraction}"
+        )
+    physics_dt_s = cfg.sim.dt_control_s / cfg.sim.physics_substeps
+    if cfg.sim.command == "position" and physics_dt_s > 0.001 + 1e-12:
+        raise ConfigError(  # PyBullet's stiff joint servos: with 5 ms steps the robot fell (README)
+            f"sim.command: position needs physics steps of at most 1 ms, got {physics_dt_s * 1e3:g} ms; "
+            f"set sim.physics_substeps >= {math.ceil(cfg.sim.dt_control_s / 0.001 - 1e-9)}"
         )
     for i, (t0, t1) in enumerate(cfg.target.hidden_intervals_s):
         if not 0 <= t0 < t1:

@@ -1,8 +1,9 @@
 """Headless recorded runs: a scenario as fast as the machine allows, with progress, a chunked
 log, the summary, the figures and (optionally) videos; ``report`` and ``compare`` on results.
 
-Nothing is lost: the log is flushed every second of sim time; Ctrl-C finishes the summary and
-the figures from what was recorded (``"complete": false``) and exits cleanly.
+Nothing is lost: the log is flushed every second of sim time; Ctrl-C (or a SIGTERM, e.g. from
+``timeout`` or ``kill``) finishes the summary and the figures from what was recorded
+(``"complete": false``) and exits cleanly.
 """
 
 from __future__ import annotations
@@ -22,30 +23,34 @@ from .loop import ClosedLoop
 from .record import Recorder, balance_metrics, write_config, write_json_atomic
 from .scenarios import make_scenario, scenario_class
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # end a headless run cleanly at the next tick
+
 # Summary fields that measure the machine, not the run (excluded from repeatability checks).
 TIMING_FIELDS = ("wall_time_s", "realtime_factor", "tick_ms", "tick_split_ms")
 
 
 class Progress:
-    """A one-line progress bar on stderr: sim time, real-time factor, ETA."""
+    """A one-line progress bar on stderr, every 0.5 s: sim time, the loop's real-time factor
+    (as the summary gives it: the recording and the videos left out), and the ETA (from the
+    whole rate, everything included)."""
 
     def __init__(self, total_s: float, enabled: bool, stream=sys.stderr):
         self.total_s = total_s
         self.enabled = enabled
         self.stream = stream
         self._t_start = time.perf_counter()
-        self._last = -1.0
+        self._last = self._t_start  # the first line after 0.5 s: the first ticks say little
 
-    def update(self, sim_t: float, force: bool = False) -> None:
+    def update(self, sim_t: float, loop_wall_s: float, force: bool = False) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
         if not force and now - self._last < 0.5:
             return
         self._last = now
-        wall = max(now - self._t_start, 1e-9)
-        rtf = sim_t / wall
-        eta = (self.total_s - sim_t) / rtf if rtf > 0 else math.inf
+        rtf = sim_t / max(loop_wall_s, 1e-9)
+        rate = sim_t / max(now - self._t_start, 1e-9)
+        eta = (self.total_s - sim_t) / rate if rate > 0 else math.inf
         frac = min(sim_t / self.total_s, 1.0)
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
         self.stream.write(f"\r[{bar}] {sim_t:6.2f}/{self.total_s:.2f} s sim  RTF {rtf:4.2f}  ETA {eta:5.1f} s ")
@@ -167,16 +172,16 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
                  video: bool = False) -> dict:
     """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there.
 
-    Ctrl-C (SIGINT) ends the run at the next tick boundary, so that the log, the recorded rows
-    and the summary all end on the same whole tick (an interrupt in the middle of a tick or of a
-    log write would leave them one row apart). Installed here also when the shell started the
-    process with SIGINT ignored (a background job of a non-interactive shell)."""
+    Ctrl-C (SIGINT) or SIGTERM ends the run at the next tick boundary, so that the log, the
+    recorded rows and the summary all end on the same whole tick (an interrupt in the middle of
+    a tick or of a log write would leave them one row apart). Installed here also when the shell
+    started the process with SIGINT ignored (a background job of a non-interactive shell)."""
     loop = ClosedLoop(cfg)
     recording = RecordedRun(loop, out_dir, video)
     interrupted = threading.Event()
-    previous = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+        previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in STOP_SIGNALS}
     n_ticks = round(cfg.duration_s / cfg.sim.dt_control_s)
     progress = Progress(cfg.duration_s, show_progress)
     complete, reason = False, ""
@@ -184,7 +189,7 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
         while loop.tick < n_ticks and not interrupted.is_set():
             loop.step()
             recording.after_tick()
-            progress.update(loop.t)
+            progress.update(loop.t, loop.wall_time_s)
             if loop.monitor.fall.fell:
                 reason = "fell"
                 break
@@ -195,12 +200,12 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
     finally:
         if interrupted.is_set():
             reason = "interrupted"
-        progress.update(loop.t, force=True)
+        progress.update(loop.t, loop.wall_time_s, force=True)
         progress.close()
         summary = recording.finish(complete, reason)
         loop.close()
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return summary
 
 
@@ -214,7 +219,8 @@ def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:
 
 
 def report(run_dir: Path) -> dict:
-    """Recompute the summary's metrics and the figures of a recorded run from its log."""
+    """Recompute the summary's metrics, its verdict and the figures of a recorded run from its
+    log (the machine's timings and how the run ended are kept from summary.json, if any)."""
     from .logger import read_log
 
     run_dir = Path(run_dir)
@@ -223,10 +229,13 @@ def report(run_dir: Path) -> dict:
     old_path = run_dir / "summary.json"
     old = json.loads(old_path.read_text()) if old_path.is_file() else {}
     run = {k: old[k] for k in (*TIMING_FIELDS, "fall_reason", "fall_time_s", "final_joint_angles_rad") if k in old}
-    run["complete"] = old.get("complete", False)
-    run["stopped_reason"] = old.get("stopped_reason", "")
+    n_ticks = round(cfg.duration_s / cfg.sim.dt_control_s)
+    ran_through = len(log["t"]) == n_ticks and not np.any(log["truth.fell"])  # (without summary.json)
+    run["complete"] = old.get("complete", ran_through)
+    run["stopped_reason"] = old.get("stopped_reason", "" if ran_through else "unknown (no summary.json)")
     summary = summarize(cfg, log, run)
-    summary["success"] = old.get("success", {})
+    failures = scenario_class(cfg).success_failures(summary)
+    summary["success"] = {"passed": not failures, "failures": failures}
     write_json_atomic(old_path, summary)
     scenario_class(cfg).plots(log, cfg, run_dir)
     return summary
@@ -260,4 +269,6 @@ def compare(dir_a: Path, dir_b: Path) -> str:
         delta = f"{vb - va:+12.4g}" if num else ""
         fmt = lambda v: f"{v:14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{str(v):>14.14}"
         lines.append(f"{key:<52} {fmt(va)} {fmt(vb)} {delta}")
+    if len(lines) == 1:
+        return "no metric differs (the joint angles are not compared)"
     return "\n".join(lines)

@@ -52,15 +52,16 @@ OUTPUT_FILES = ("config.yaml", "summary.json", "balance.png", "fig2_image_error.
                 "visibility.png", "camera_frame.png", "camera.mp4", "external.mp4", "preview.gif")
 
 
-def prepare_output_dir(path: Path, overwrite: bool = False) -> Path:
+def prepare_output_dir(path: Path, overwrite: bool = False, option: str = "--out") -> Path:
     """Create ``path``; refuse an existing non-empty folder unless ``overwrite``, which removes a
-    previous run's outputs (OUTPUT_FILES and log/chunk_*.npz), never anything else."""
+    previous run's outputs (OUTPUT_FILES and log/chunk_*.npz), never anything else. ``option``:
+    the command-line option the path came from, for the messages."""
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise OutputDirError(f"--out {path}: exists and is not a folder")
+        raise OutputDirError(f"{option} {path}: exists and is not a folder")
     if path.is_dir() and any(path.iterdir()):
         if not overwrite:
-            raise OutputDirError(f"--out {path}: folder is not empty (choose a new one, or pass --overwrite)")
+            raise OutputDirError(f"{option} {path}: folder is not empty (choose a new one, or pass --overwrite)")
         for name in OUTPUT_FILES:
             (path / name).unlink(missing_ok=True)
         for chunk in (path / "log").glob("chunk_*.npz"):
@@ -68,7 +69,7 @@ def prepare_output_dir(path: Path, overwrite: bool = False) -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputDirError(f"--out {path}: cannot create ({exc.strerror})") from None
+        raise OutputDirError(f"{option} {path}: cannot create ({exc.strerror})") from None
     return path
 
 

@@ -92,23 +92,31 @@ class Scenario:
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:
         return {"tasks": {}, "constraints": {}}
 
-    def success_failures(self, summary: dict) -> list[str]:
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        """What the run failed of this scenario's criteria, from its summary alone (so that
+        ``report`` can judge a recorded run again); empty when it passed."""
+        return cls.balance_failures(summary)
+
+    @classmethod
+    def balance_failures(cls, summary: dict) -> list[str]:
         failures = []
         if summary["fell"]:
             failures.append(f"fell: {summary['fall_reason']}")
         if summary["qp_failures"]:
             failures.append(f"{summary['qp_failures']} QP failures")
-        if self.loop.cfg.scenario == "stand":  # the standing criteria; other scenarios move on purpose
+        if summary["scenario"] == "stand":  # the standing criteria; other scenarios move on purpose
             margin = summary["min_support_margin_m"]
-            if margin is None or margin < self.min_support_margin_m:
-                failures.append(f"CoM support margin {margin} m < {self.min_support_margin_m} m")
-            if summary["max_foot_slip_m"] > self.max_foot_slip_m:
-                failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {self.max_foot_slip_m} m")
+            if margin is None or margin < cls.min_support_margin_m:
+                failures.append(f"CoM support margin {margin} m < {cls.min_support_margin_m} m")
+            if summary["max_foot_slip_m"] > cls.max_foot_slip_m:
+                failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {cls.max_foot_slip_m} m")
         return failures
 
-    def slow_convergences(self, summary: dict, task: str, event: str) -> list[str]:
+    @classmethod
+    def slow_convergences(cls, summary: dict, task: str, event: str) -> list[str]:
         """A failure per target/goal move the task took longer than max_time_to_converge_s after."""
-        limit = self.max_time_to_converge_s
+        limit = cls.max_time_to_converge_s
         return [
             f"{task} {event} {i}: converged in {tc} s (> {limit} s or never)"
             for i, tc in enumerate(summary["tasks"][task]["time_to_converge_s"])
@@ -167,8 +175,9 @@ class GazeScenario(Scenario):
             "constraints": {},
         }
 
-    def success_failures(self, summary: dict) -> list[str]:
-        return super().success_failures(summary) + self.slow_convergences(summary, "gaze", "move")
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        return super().success_failures(summary) + cls.slow_convergences(summary, "gaze", "move")
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
@@ -244,7 +253,7 @@ class VisibilityScenario(GazeScenario):
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:
         out = super().metrics(log, cfg)
         gaze = out["tasks"]["gaze"]
-        first = next((tc + m for tc, m in zip(gaze["time_to_converge_s"], gaze["move_times_s"]) if tc is not None), None)
+        first = first_convergence_s(gaze)
         constraints = {}
         if "truth.fov.inside_px" in log and log["truth.fov.inside_px"].size:
             inside = log["truth.fov.inside_px"]
@@ -263,19 +272,28 @@ class VisibilityScenario(GazeScenario):
         out["constraints"] = constraints
         return out
 
-    def success_failures(self, summary: dict) -> list[str]:
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
         """Balance, then the visibility criteria: no enabled bound crossed (true projection), the
         target never covered by the wall after the first convergence, the gaze settled."""
-        failures = Scenario.success_failures(self, summary)
+        failures = cls.balance_failures(summary)
         for name, c in summary["constraints"].items():
             if c["enabled"] and c["max_violation_px"] > 0:
                 failures.append(f"{name}: a feature went {c['max_violation_px']:.1f} px past its bound")
         occlusion = summary["constraints"].get("occlusion")
         if occlusion and occlusion["enabled"] and occlusion["occluded_frames_after_first_convergence"]:
             failures.append(f"occlusion: target covered in {occlusion['occluded_frames_after_first_convergence']} frames")
-        settle = summary["tasks"]["gaze"]["error_range_last_2s"]
-        if occlusion and not settle < 0.01:  # (in fov the gaze is meant to be held back)
-            failures.append(f"gaze did not settle: error range {settle} over the last 2 s")
+        if occlusion:  # (in fov the gaze is meant to be held back)
+            gaze = summary["tasks"]["gaze"]
+            first = first_convergence_s(gaze)
+            settle = gaze["error_range_last_2s"]
+            if first is None:
+                failures.append("gaze never converged")
+            elif summary["sim_time_s"] - first < 2.0:  # the last 2 s still hold the transient
+                failures.append(f"gaze settling not shown: the run ends {summary['sim_time_s'] - first:.2f} s "
+                                f"after the first convergence, the criterion needs the last 2 s")
+            elif not settle < 0.01:
+                failures.append(f"gaze did not settle: error range {settle:.3g} over the last 2 s")
         return failures
 
     @staticmethod
@@ -287,6 +305,11 @@ class VisibilityScenario(GazeScenario):
             "active_fraction": float(np.mean(log[f"constraints.{name}.active"])),
             "max_slack": float(np.max(log[f"constraints.{name}.max_slack"])),
         }
+
+
+def first_convergence_s(gaze: dict) -> float | None:
+    """When the gaze first converged [s] (after the move it converged on), from its metrics."""
+    return next((tc + m for tc, m in zip(gaze["time_to_converge_s"], gaze["move_times_s"]) if tc is not None), None)
 
 
 class HandScenario(Scenario):
@@ -332,8 +355,9 @@ class HandScenario(Scenario):
             "constraints": {},
         }
 
-    def success_failures(self, summary: dict) -> list[str]:
-        return super().success_failures(summary) + self.slow_convergences(summary, "hand", "goal")
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        return super().success_failures(summary) + cls.slow_convergences(summary, "hand", "goal")
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
@@ -384,8 +408,9 @@ class SelfCollisionScenario(HandScenario):
         }
         return out
 
-    def success_failures(self, summary: dict) -> list[str]:
-        failures = Scenario.success_failures(self, summary)  # the goal is unreachable on purpose
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        failures = cls.balance_failures(summary)  # the goal is unreachable on purpose
         c = summary["constraints"]["self_collision"]
         if c["max_violation_m"] > 1e-3:
             failures.append(f"self-collision: a pair came {c['max_violation_m'] * 1000:.1f} mm past its safety distance")

@@ -28,7 +28,7 @@ def new_run_dir(runs_dir: Path, stem: str) -> Path:
     for n in range(1000):
         path = runs_dir / (base if n == 0 else f"{base}-{n}")
         if not path.exists():
-            return prepare_output_dir(path)
+            return prepare_output_dir(path, option="--runs")
     raise FileExistsError(f"{runs_dir}: no free folder name for {base}")
 
 

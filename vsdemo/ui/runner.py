@@ -30,6 +30,7 @@ import numpy as np
 
 from ..config import ConfigError, RunConfig, available_scenarios, config_from_data, load_run_config, merge, to_plain
 from ..loop import ClosedLoop, hand_goal_pose
+from ..record import OutputDirError
 from ..targets import Move, TargetScript
 from .commands import (GAIN_TASKS, PUSH_DURATION_S, TOGGLES, Commands, clamp_gains, clamp_push, clamp_target,
                        hand_goal_from_client)
@@ -330,8 +331,8 @@ class RealTimeRunner:
             return
         try:
             self.recording = SessionRecording(self.loop, self.runs_dir)
-        except OSError as exc:
-            self.notice = f"cannot record into {self.runs_dir}: {exc}"
+        except (OSError, OutputDirError) as exc:  # e.g. --runs names a file
+            self.notice = f"cannot record: {exc}"
 
     def _stop_recording(self, reason: str = "") -> None:
         recording, self.recording = self.recording, None

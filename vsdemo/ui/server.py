@@ -74,7 +74,7 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
             return 2
         app = App(server, sim, cfg)
         app.start()
-        shown = "localhost" if host in ("127.0.0.1", "::1") else host
+        shown = f"[{host}]" if ":" in host else host  # the address bound (localhost may resolve to another)
         where = "a child process" if sim.name == "process" else "a thread"
         print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in {where}; Ctrl-C to quit)",
               flush=True)
