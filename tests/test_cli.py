@@ -153,6 +153,13 @@ def test_bench_ui_bad_input_is_one_line_before_any_browser(capsys, argv, message
     assert err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1
 
 
+def test_bench_ui_help(capsys):
+    from vsdemo.bench_ui import main
+
+    assert main(["--help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: python -m vsdemo.bench_ui [WINDOW_S [SCENARIO")
+
+
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="CPU times come from /proc")
 def test_bench_ui_splits_the_cores_by_process_tree():
     """A child that burns 0.3 s of CPU counts as the loop when it is the loop's process, as the

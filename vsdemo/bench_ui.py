@@ -156,6 +156,9 @@ def main(argv: list[str]) -> int:
 
     from .config import ConfigError
 
+    if argv[:1] in (["-h"], ["--help"]):
+        print(f"usage: {main.__doc__}")
+        return 0
     scenario = argv[1] if len(argv) > 1 else "gaze_occlusion"
     assignments = tuple(argv[2:])
     try:
