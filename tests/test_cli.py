@@ -36,7 +36,8 @@ BAD_INPUTS = [
     (["--headless", "--robot", "nao", "--out", "{tmp}/o"], "unknown robot 'nao'"),
     (["--headless", "--duration", "ten", "--out", "{tmp}/o"], "argument --duration: invalid float value"),
     (["--no-such-flag"], "unrecognized arguments: --no-such-flag"),
-    (["--runs", "{tmp}/afile"], "--runs {tmp}/afile: exists and is not a folder"),
+    (["--runs", "{tmp}/afile", "--port", "0"], "--runs {tmp}/afile: exists and is not a folder"),
+    (["--headless", "--port", "8081", "--out", "{tmp}/o"], "--port: for the UI only, leave out --headless"),
     (["--headless", "--set", "sim.command=position", "--out", "{tmp}/o"],
      "sim.command: position needs physics steps of at most 1 ms, got 5 ms; set sim.physics_substeps >= 5"),
     (["--headless", "--set", "controller=1", "--out", "{tmp}/o"], "error: controller: expected a mapping, got int"),
@@ -45,7 +46,7 @@ BAD_INPUTS = [
     (["--headless", "--seed", "-3", "--out", "{tmp}/o"], "seed: must be >= 0, got -3"),
     (["--headless", "--config", "{tmp}", "--out", "{tmp}/o"], "is a folder, not a config file"),
     (["--out", "{tmp}/o", "--video"], "--out, --video: for recorded runs only, add --headless"),
-    (["--scenario", "gaze", "--duration", "3"], "--duration: for recorded runs only, add --headless"),
+    (["--scenario", "gaze", "--duration", "3", "--port", "0"], "--duration: for recorded runs only, add --headless"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]
@@ -202,3 +203,12 @@ def test_bench_json_has_the_keys_the_performance_issue_asks(tmp_path, capsys):
     else:
         assert r["ratio_vs_tsid"] == pytest.approx(r["tsid"]["ours_ms"]["median"] / r["tsid"]["tsid_ms"]["median"])
     assert "controller tick     gaze_occlusion" in capsys.readouterr().out
+
+
+def test_an_interrupted_balance_run_ends_the_bench(monkeypatch):
+    """A push run stopped by Ctrl-C or SIGTERM before its push must not count as survived."""
+    import vsdemo.bench as bench
+
+    monkeypatch.setattr(bench, "run_headless", lambda cfg, show_progress: {"stopped_reason": "interrupted"})
+    with pytest.raises(KeyboardInterrupt):
+        bench.bench_balance([60.0])

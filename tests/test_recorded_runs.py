@@ -130,6 +130,20 @@ def test_rerun_from_saved_config_reproduces_the_summary(tmp_path):
     assert again["complete"] and again["success"] == before["success"] and before["success"]["passed"]
 
 
+def test_report_without_summary_tells_a_fall_from_the_log(tmp_path):
+    out = tmp_path / "fell"
+    r = app("--headless", "--scenario", "push", "--duration", "3", "--set", "push.force_N=[0, 600, 0]",
+            "--out", str(out), "--quiet", *LIGHT)
+    assert r.returncode == 1 and "stopped (fell)" in r.stdout, r.stdout + r.stderr
+    before = json.loads((out / "summary.json").read_text())
+    (out / "summary.json").unlink()
+    assert app("report", str(out)).returncode == 0
+    after = json.loads((out / "summary.json").read_text())
+    assert not after["complete"] and after["stopped_reason"] == "fell" and after["fell"]
+    assert after["fall_time_s"] == pytest.approx(before["fall_time_s"], abs=0.006)
+    assert after["success"]["failures"][0] == "fell: reason unknown (no summary.json)"
+
+
 def start_run(out: Path, duration: float) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(APP), "--headless", "--scenario", "stand", "--duration",
                              str(duration), "--out", str(out), "--quiet"],
@@ -233,3 +247,19 @@ def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
     table = compare(tmp_path / "a", tmp_path / "b").splitlines()
     assert len(table) == 2 and table[1].split()[0] == "max_foot_slip_m" and table[1].split()[-1] == "+0.002"
     assert compare(tmp_path / "a", tmp_path / "c") == "no metric differs (the joint angles are not compared)"
+
+
+def test_a_move_the_run_ends_too_soon_after_is_not_shown_not_failed():
+    from vsdemo.scenarios import GazeScenario
+
+    def failures(end_s, times):
+        return GazeScenario.success_failures({
+            "scenario": "gaze", "fell": False, "qp_failures": 0, "sim_time_s": end_s,
+            "tasks": {"gaze": {"time_to_converge_s": times, "move_times_s": [0.0, 3.5][:len(times)]}}})
+
+    assert failures(7.0, [1.0, 1.2]) == []
+    assert failures(7.0, [1.0, 3.4]) == ["gaze move 1: converged in 3.40 s (> 3.0 s)"]
+    assert failures(7.0, [None, 1.2]) == ["gaze move 0: never converged (within 3.0 s)"]  # before the next move
+    assert failures(7.0, [1.0, None]) == ["gaze move 1: never converged (within 3.0 s)"]
+    assert failures(4.5, [1.0, None]) == [
+        "gaze move 1: convergence not shown: the run ends 1.00 s after the move, the criterion allows 3.0 s"]

@@ -187,11 +187,20 @@ def bench_solvers(duration_s: float) -> dict:
     return report
 
 
+def _run_to_the_end(cfg) -> dict:
+    """A headless run's summary; Ctrl-C or SIGTERM, which end the run cleanly, end the bench too
+    (a push run stopped before its push would count as survived)."""
+    summary = run_headless(cfg, show_progress=False)
+    if summary["stopped_reason"] == "interrupted":
+        raise KeyboardInterrupt
+    return summary
+
+
 def bench_balance(forces_N: list[float]) -> dict:
     out = {}
     for command in ("torque", "position"):
         base = [f"sim.command={command}", f"sim.physics_substeps={SUBSTEPS[command]}"]
-        stand = run_headless(load_run_config("stand", assignments=base + ["duration_s=10"]), show_progress=False)
+        stand = _run_to_the_end(load_run_config("stand", assignments=base + ["duration_s=10"]))
         entry = {
             "stand_max_com_error_m": stand["max_com_error_m"],
             "stand_max_foot_slip_m": stand["max_foot_slip_m"],
@@ -203,10 +212,7 @@ def bench_balance(forces_N: list[float]) -> dict:
             for f in forces_N:
                 force = [0.0, 0.0, 0.0]
                 force[axis] = f
-                s = run_headless(
-                    load_run_config("push", assignments=base + ["duration_s=4", f"push.force_N={force}"]),
-                    show_progress=False,
-                )
+                s = _run_to_the_end(load_run_config("push", assignments=base + ["duration_s=4", f"push.force_N={force}"]))
                 if s["fell"] or s["qp_failures"]:
                     break
                 survived = f
@@ -303,4 +309,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C, or a SIGTERM that ended one of its headless runs
+        print("bench: interrupted", file=sys.stderr)
+        sys.exit(130)

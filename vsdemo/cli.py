@@ -12,6 +12,7 @@ from .record import OutputDirError, prepare_output_dir
 
 EXIT_USAGE = 2
 UI_DEFAULT_SCENARIO = "gaze_occlusion"  # the richest scenario: gaze, wall, occlusion avoidance
+UI_DEFAULTS = {"host": "127.0.0.1", "port": 8080, "runs": Path("runs")}
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, not argparse's usage + message
@@ -47,11 +48,21 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="allow a non-empty --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--video", action="store_true", help="headless: also record camera.mp4, external.mp4, preview.gif")
-    p.add_argument("--host", default="127.0.0.1", help="UI bind address (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=int, default=8080, help="UI port")
-    p.add_argument("--runs", type=Path, default=Path("runs"), metavar="DIR",
+    # (UI options default to None so that --headless can refuse them; the defaults are UI_DEFAULTS)
+    p.add_argument("--host", help="UI bind address (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, help="UI port (default 8080)")
+    p.add_argument("--runs", type=Path, metavar="DIR",
                    help="UI: where the Record button creates its run folders (default runs/)")
     return p
+
+def verdict(summary: dict) -> str:
+    """A run's verdict in a few words: 'success passed', what failed, or how it stopped."""
+    failures = "; ".join(summary["success"]["failures"])
+    if summary["complete"]:
+        return "success " + (f"FAILED: {failures}" if failures else "passed")
+    # a partial run is not judged as passed
+    return f"stopped ({summary['stopped_reason']})" + (f", FAILED: {failures}" if failures else "")
+
 
 def _results_command(argv: list[str]) -> int:
     """``report DIR`` and ``compare DIR1 DIR2``."""
@@ -74,7 +85,7 @@ def _results_command(argv: list[str]) -> int:
         if command == "report":
             summary = report(Path(dirs[0]))
             print(f"{dirs[0]}: summary.json and figures regenerated from the log "
-                  f"({summary['sim_time_s']:.2f} s)")
+                  f"({summary['sim_time_s']:.2f} s), {verdict(summary)}")
         else:
             print(compare(Path(dirs[0]), Path(dirs[1])))
     except (ConfigError, FileNotFoundError, ValueError) as exc:
@@ -89,16 +100,22 @@ def main(argv: list[str] | None = None) -> int:
         return _results_command(argv)
     parser = make_parser()
     args = parser.parse_args(argv)
+    if args.list_scenarios:
+        for name in available_scenarios():
+            print(name)
+        return 0
     headless_only = [flag for flag, given in (("--out", args.out is not None), ("--overwrite", args.overwrite),
                                               ("--video", args.video), ("--duration", args.duration is not None),
                                               ("--quiet", args.quiet)) if given]
+    ui_only = [f"--{name}" for name in UI_DEFAULTS if getattr(args, name) is not None]
     if headless_only and not args.headless:
         parser.error(f"{', '.join(headless_only)}: for recorded runs only, add --headless (the UI ignores them)")
+    if ui_only and args.headless:
+        parser.error(f"{', '.join(ui_only)}: for the UI only, leave out --headless (a recorded run ignores them)")
+    for name, default in UI_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
     try:
-        if args.list_scenarios:
-            for name in available_scenarios():
-                print(name)
-            return 0
         assignments = list(args.assignments)
         if args.duration is not None:
             assignments.append(f"duration_s={args.duration}")
@@ -119,13 +136,8 @@ def main(argv: list[str] | None = None) -> int:
             from .headless import run_headless
 
             summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video)
-            failures = "; ".join(summary["success"]["failures"])
-            if summary["complete"]:
-                verdict = "success " + (f"FAILED: {failures}" if failures else "passed")
-            else:  # a partial run is not judged as passed
-                verdict = f"stopped ({summary['stopped_reason']})" + (f", FAILED: {failures}" if failures else "")
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
-                  f"RTF {summary['realtime_factor']:.2f}, {verdict}")
+                  f"RTF {summary['realtime_factor']:.2f}, {verdict(summary)}")
             return 0 if summary["complete"] else 1
         if args.runs.exists() and not args.runs.is_dir():  # else the Record button would fail
             raise OutputDirError(f"--runs {args.runs}: exists and is not a folder")

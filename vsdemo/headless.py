@@ -229,10 +229,13 @@ def report(run_dir: Path) -> dict:
     old_path = run_dir / "summary.json"
     old = json.loads(old_path.read_text()) if old_path.is_file() else {}
     run = {k: old[k] for k in (*TIMING_FIELDS, "fall_reason", "fall_time_s", "final_joint_angles_rad") if k in old}
-    n_ticks = round(cfg.duration_s / cfg.sim.dt_control_s)
-    ran_through = len(log["t"]) == n_ticks and not np.any(log["truth.fell"])  # (without summary.json)
-    run["complete"] = old.get("complete", ran_through)
-    run["stopped_reason"] = old.get("stopped_reason", "" if ran_through else "unknown (no summary.json)")
+    run["complete"], run["stopped_reason"] = old.get("complete", False), old.get("stopped_reason", "")
+    if not old:  # no summary.json (a killed run): how it ended, as far as the log tells
+        fell = np.flatnonzero(log["truth.fell"])
+        run["complete"] = len(log["t"]) == round(cfg.duration_s / cfg.sim.dt_control_s) and not len(fell)
+        run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else "unknown (no summary.json)"
+        if len(fell):
+            run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown (no summary.json)"
     summary = summarize(cfg, log, run)
     failures = scenario_class(cfg).success_failures(summary)
     summary["success"] = {"passed": not failures, "failures": failures}

@@ -115,13 +115,23 @@ class Scenario:
 
     @classmethod
     def slow_convergences(cls, summary: dict, task: str, event: str) -> list[str]:
-        """A failure per target/goal move the task took longer than max_time_to_converge_s after."""
+        """A failure per target/goal move the task took longer than max_time_to_converge_s after;
+        a move the run ended too soon after to tell (not converged yet, less than that time left)
+        is said not shown (a run shortened with --duration)."""
         limit = cls.max_time_to_converge_s
-        return [
-            f"{task} {event} {i}: converged in {tc} s (> {limit} s or never)"
-            for i, tc in enumerate(summary["tasks"][task]["time_to_converge_s"])
-            if tc is None or tc > limit
-        ]
+        metrics = summary["tasks"][task]
+        failures = []
+        times = metrics["time_to_converge_s"]
+        for i, (tc, t_event) in enumerate(zip(times, metrics[f"{event}_times_s"])):
+            left = summary["sim_time_s"] - t_event  # (the last move's window ends with the run)
+            if tc is None and i == len(times) - 1 and left < limit:
+                failures.append(f"{task} {event} {i}: convergence not shown: the run ends {left:.2f} s after "
+                                f"the {event}, the criterion allows {limit} s")
+            elif tc is None:
+                failures.append(f"{task} {event} {i}: never converged (within {limit} s)")
+            elif tc > limit:
+                failures.append(f"{task} {event} {i}: converged in {tc:.2f} s (> {limit} s)")
+        return failures
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
