@@ -101,6 +101,9 @@ def test_headless_run_writes_summary(tmp_path):
     out = tmp_path / "deep" / "run"
     r = run_app("--headless", "--scenario", "stand", "--duration", "0.5", "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
+    assert r.stderr == ""  # --quiet: nothing on stderr, not even PyBullet's build-time line
+    assert r.stdout.strip().splitlines() == [f"{out / 'summary.json'}: 0.50 s simulated, "
+                                             f"RTF {r.stdout.split('RTF ')[1][:4]}, success passed"]
     s = json.loads((out / "summary.json").read_text())
     for key in ("complete", "fell", "sim_time_s", "wall_time_s", "realtime_factor", "tick_ms",
                 "qp_failures", "max_foot_slip_m"):
@@ -212,3 +215,15 @@ def test_an_interrupted_balance_run_ends_the_bench(monkeypatch):
     monkeypatch.setattr(bench, "run_headless", lambda cfg, show_progress: {"stopped_reason": "interrupted"})
     with pytest.raises(KeyboardInterrupt):
         bench.bench_balance([60.0])
+
+
+def test_pybullet_is_imported_without_its_build_time_line(tmp_path):
+    """vsdemo.quiet_pybullet swallows the line PyBullet's C module prints on stderr at import."""
+    script = tmp_path / "imp.py"
+    script.write_text("import sys\nsys.path.insert(0, sys.argv[1])\n"
+                      "from vsdemo import quiet_pybullet\n"
+                      "print(quiet_pybullet.pybullet.__name__)\n")
+    r = subprocess.run([sys.executable, str(script), str(APP.parent)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "pybullet" and r.stderr == "", r.stderr
+    plain = subprocess.run([sys.executable, "-c", "import pybullet"], capture_output=True, text=True, timeout=120)
+    assert plain.stderr.startswith("pybullet build time")  # TEETH: the line the module removes

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-import pybullet
 
 from vsdemo.camera import PinholeCamera
+from vsdemo.quiet_pybullet import pybullet
 
 _IDENTITY_QUAT = (0.0, 0.0, 0.0, 1.0)
 

@@ -50,9 +50,9 @@ from multiprocessing import shared_memory
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import pybullet
 
 from vsdemo.camera import PinholeCamera
+from vsdemo.quiet_pybullet import pybullet
 from vsdemo.render import CameraImage, SceneRenderer
 
 # vsdemo.sim.Simulation._make_ground's visual (a thin box; its collision is a plane). Kept equal

@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-import pybullet
 
 from .camera import PinholeCamera
 from .config import RunConfig
+from .quiet_pybullet import pybullet
 from .render import CameraImage, SceneRenderer
 from .robot import Robot, link_hosts
 from .vision import TARGET_RGBA
