@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -102,8 +103,8 @@ def test_headless_run_writes_summary(tmp_path):
     r = run_app("--headless", "--scenario", "stand", "--duration", "0.5", "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""  # --quiet: nothing on stderr, not even PyBullet's build-time line
-    assert r.stdout.strip().splitlines() == [f"{out / 'summary.json'}: 0.50 s simulated, "
-                                             f"RTF {r.stdout.split('RTF ')[1][:4]}, success passed"]
+    assert re.fullmatch(rf"{re.escape(str(out / 'summary.json'))}: 0.50 s simulated, RTF \d+\.\d\d, success passed\n",
+                        r.stdout), r.stdout
     s = json.loads((out / "summary.json").read_text())
     for key in ("complete", "fell", "sim_time_s", "wall_time_s", "realtime_factor", "tick_ms",
                 "qp_failures", "max_foot_slip_m"):
@@ -217,13 +218,45 @@ def test_an_interrupted_balance_run_ends_the_bench(monkeypatch):
         bench.bench_balance([60.0])
 
 
-def test_pybullet_is_imported_without_its_build_time_line(tmp_path):
-    """vsdemo.quiet_pybullet swallows the line PyBullet's C module prints on stderr at import."""
+IMPORT_QUIETLY = """import os, sys
+sys.path[:0] = sys.argv[1:]
+try:
+    from vsdemo import quiet_pybullet
+    print(quiet_pybullet.pybullet.__name__)
+except ImportError as exc:
+    print("ImportError", exc)
+os.write(2, b"fd 2 after\\n")
+print("sys.stderr after", file=sys.stderr)
+"""
+
+
+def _import_quietly(tmp_path, fake_pybullet=None):
+    """stdout and stderr of a fresh Python that imports vsdemo.quiet_pybullet (with a fake pybullet
+    module first on the path when given: its source)."""
     script = tmp_path / "imp.py"
-    script.write_text("import sys\nsys.path.insert(0, sys.argv[1])\n"
-                      "from vsdemo import quiet_pybullet\n"
-                      "print(quiet_pybullet.pybullet.__name__)\n")
-    r = subprocess.run([sys.executable, str(script), str(APP.parent)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and r.stdout.strip() == "pybullet" and r.stderr == "", r.stderr
+    script.write_text(IMPORT_QUIETLY)
+    paths = [str(APP.parent)]
+    if fake_pybullet is not None:
+        (tmp_path / "fake").mkdir()
+        (tmp_path / "fake" / "pybullet.py").write_text(fake_pybullet)
+        paths.insert(0, str(tmp_path / "fake"))
+    r = subprocess.run([sys.executable, str(script), *paths], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout, r.stderr
+
+
+def test_pybullet_is_imported_without_its_build_time_line(tmp_path):
+    """vsdemo.quiet_pybullet swallows the line PyBullet's C module prints on stderr at import; stderr
+    works again after it."""
+    out, err = _import_quietly(tmp_path)
+    assert out.strip() == "pybullet" and err == "fd 2 after\nsys.stderr after\n", err
     plain = subprocess.run([sys.executable, "-c", "import pybullet"], capture_output=True, text=True, timeout=120)
     assert plain.stderr.startswith("pybullet build time")  # TEETH: the line the module removes
+
+
+def test_what_else_the_pybullet_import_prints_is_passed_on(tmp_path):
+    fake = ("import os\nos.write(2, b'pybullet build time: now\\nsomething to know\\n')\n"
+            "raise ImportError('no such build')\n")
+    out, err = _import_quietly(tmp_path, fake)
+    assert out.strip() == "ImportError no such build"
+    assert err == "something to know\nfd 2 after\nsys.stderr after\n", err

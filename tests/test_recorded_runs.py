@@ -141,7 +141,7 @@ def test_report_without_summary_tells_a_fall_from_the_log(tmp_path):
     after = json.loads((out / "summary.json").read_text())
     assert not after["complete"] and after["stopped_reason"] == "fell" and after["fell"]
     assert after["fall_time_s"] == pytest.approx(before["fall_time_s"], abs=0.006)
-    assert after["success"]["failures"][0] == "fell: reason unknown (no summary.json)"
+    assert after["success"]["failures"][0] == "fell: reason unknown: no summary.json"
 
 
 def start_run(out: Path, duration: float) -> subprocess.Popen:
@@ -222,20 +222,25 @@ def test_lockstep_pipeline_is_deterministic_and_converges(tmp_path):
 def test_the_gaze_settling_criterion_says_when_a_run_is_too_short_to_show_it():
     from vsdemo.scenarios import VisibilityScenario
 
-    def failures(end_s, converged_s, error_range):
+    def failures(end_s, converged_s, error_range, moves=(0.0,)):
         return VisibilityScenario.success_failures({
             "scenario": "gaze_occlusion", "fell": False, "qp_failures": 0, "sim_time_s": end_s,
-            "tasks": {"gaze": {"time_to_converge_s": [converged_s], "move_times_s": [0.0],
+            "tasks": {"gaze": {"time_to_converge_s": list(converged_s), "move_times_s": list(moves),
                                "error_range_last_2s": error_range}},
             "constraints": {"occlusion": {"enabled": True, "max_violation_px": 0.0,
                                           "occluded_frames_after_first_convergence": 0}},
         })
 
-    assert failures(12.0, 2.085, 1e-4) == []
-    assert failures(12.0, 2.085, 0.1398) == ["gaze did not settle: error range 0.14 over the last 2 s"]
-    assert failures(4.0, 2.085, 0.1398) == [
-        "gaze settling not shown: the run ends 1.92 s after the first convergence, the criterion needs the last 2 s"]
-    assert failures(12.0, None, 0.1398) == ["gaze never converged"]
+    assert failures(12.0, [2.085], 1e-4) == []
+    assert failures(12.0, [2.085], 0.1398) == ["gaze did not settle: error range 0.14 over the last 2 s"]
+    assert failures(4.0, [2.085], 0.1398) == [
+        "gaze settling not shown: the run ends 1.92 s after the convergence on the last move, "
+        "the criterion needs the last 2 s"]
+    assert failures(12.0, [None], 0.1398) == ["gaze never converged after the move at 0.00 s"]
+    # a later move's transient in the last 2 s of a shortened run (gaze_occlusion --duration 6)
+    assert failures(6.0, [1.085, None], 0.239, moves=(1.0, 5.0)) == [
+        "gaze settling not shown: the run ends 1.00 s after the last move"]
+    assert failures(12.0, [1.085, 3.3], 1e-4, moves=(1.0, 5.0)) == []
 
 
 def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
@@ -259,7 +264,9 @@ def test_a_move_the_run_ends_too_soon_after_is_not_shown_not_failed():
 
     assert failures(7.0, [1.0, 1.2]) == []
     assert failures(7.0, [1.0, 3.4]) == ["gaze move 1: converged in 3.40 s (> 3.0 s)"]
-    assert failures(7.0, [None, 1.2]) == ["gaze move 0: never converged (within 3.0 s)"]  # before the next move
-    assert failures(7.0, [1.0, None]) == ["gaze move 1: never converged (within 3.0 s)"]
-    assert failures(4.5, [1.0, None]) == [
-        "gaze move 1: convergence not shown: the run ends 1.00 s after the move, the criterion allows 3.0 s"]
+    assert failures(7.0, [None, 1.2]) == ["gaze move 0: never converged (in the 3.50 s until the next move)"]
+    assert failures(8.0, [1.0, None]) == ["gaze move 1: never converged (in the 4.50 s until the end)"]
+    for end_s in (4.5, 6.8):  # less than the 3 s allowed, or than the 0.5 s hold after them, left
+        assert failures(end_s, [1.0, None]) == [
+            f"gaze move 1: convergence not shown: the run ends {end_s - 3.5:.2f} s after the move, "
+            "the criterion allows 3.0 s"]

@@ -233,9 +233,9 @@ def report(run_dir: Path) -> dict:
     if not old:  # no summary.json (a killed run): how it ended, as far as the log tells
         fell = np.flatnonzero(log["truth.fell"])
         run["complete"] = len(log["t"]) == round(cfg.duration_s / cfg.sim.dt_control_s) and not len(fell)
-        run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else "unknown (no summary.json)"
+        run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else "unknown: no summary.json"
         if len(fell):
-            run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown (no summary.json)"
+            run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown: no summary.json"
     summary = summarize(cfg, log, run)
     failures = scenario_class(cfg).success_failures(summary)
     summary["success"] = {"passed": not failures, "failures": failures}

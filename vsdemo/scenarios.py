@@ -25,8 +25,11 @@ from .loop import ClosedLoop
 from .plots import plot_balance, plot_image_error, plot_pose_error, plot_visibility
 
 
+CONVERGED_HOLD_S = 0.5  # converged: below the threshold for this long
+
+
 def time_to_converge(t: np.ndarray, err: np.ndarray, t_move: float, t_end: float,
-                     threshold: float, hold_s: float = 0.5) -> float | None:
+                     threshold: float, hold_s: float = CONVERGED_HOLD_S) -> float | None:
     """First time after ``t_move`` (relative to it) from which ``err`` < threshold for ``hold_s``
     within [t_move, t_end); None when never. ``err`` NaN (target not seen) counts as not converged."""
     window = (t >= t_move) & (t < t_end)
@@ -116,19 +119,20 @@ class Scenario:
     @classmethod
     def slow_convergences(cls, summary: dict, task: str, event: str) -> list[str]:
         """A failure per target/goal move the task took longer than max_time_to_converge_s after;
-        a move the run ended too soon after to tell (not converged yet, less than that time left)
-        is said not shown (a run shortened with --duration)."""
+        the last move, when the run ends too soon after it to tell (not converged, and less than
+        that time and the hold left), is said not shown (a run shortened with --duration)."""
         limit = cls.max_time_to_converge_s
         metrics = summary["tasks"][task]
+        times, events = metrics["time_to_converge_s"], metrics[f"{event}_times_s"]
         failures = []
-        times = metrics["time_to_converge_s"]
-        for i, (tc, t_event) in enumerate(zip(times, metrics[f"{event}_times_s"])):
-            left = summary["sim_time_s"] - t_event  # (the last move's window ends with the run)
-            if tc is None and i == len(times) - 1 and left < limit:
-                failures.append(f"{task} {event} {i}: convergence not shown: the run ends {left:.2f} s after "
+        for i, (tc, t_event) in enumerate(zip(times, events)):
+            window_s = (events[i + 1] if i + 1 < len(events) else summary["sim_time_s"]) - t_event
+            if tc is None and i == len(times) - 1 and window_s < limit + CONVERGED_HOLD_S:
+                failures.append(f"{task} {event} {i}: convergence not shown: the run ends {window_s:.2f} s after "
                                 f"the {event}, the criterion allows {limit} s")
             elif tc is None:
-                failures.append(f"{task} {event} {i}: never converged (within {limit} s)")
+                failures.append(f"{task} {event} {i}: never converged (in the {window_s:.2f} s until "
+                                f"{'the next ' + event if i + 1 < len(events) else 'the end'})")
             elif tc > limit:
                 failures.append(f"{task} {event} {i}: converged in {tc:.2f} s (> {limit} s)")
         return failures
@@ -294,17 +298,29 @@ class VisibilityScenario(GazeScenario):
         if occlusion and occlusion["enabled"] and occlusion["occluded_frames_after_first_convergence"]:
             failures.append(f"occlusion: target covered in {occlusion['occluded_frames_after_first_convergence']} frames")
         if occlusion:  # (in fov the gaze is meant to be held back)
-            gaze = summary["tasks"]["gaze"]
-            first = first_convergence_s(gaze)
-            settle = gaze["error_range_last_2s"]
-            if first is None:
-                failures.append("gaze never converged")
-            elif summary["sim_time_s"] - first < 2.0:  # the last 2 s still hold the transient
-                failures.append(f"gaze settling not shown: the run ends {summary['sim_time_s'] - first:.2f} s "
-                                f"after the first convergence, the criterion needs the last 2 s")
-            elif not settle < 0.01:
-                failures.append(f"gaze did not settle: error range {settle:.3g} over the last 2 s")
+            failures += cls.settling_failures(summary)
         return failures
+
+    @classmethod
+    def settling_failures(cls, summary: dict) -> list[str]:
+        """The gaze settled: its error's range over the last 2 s under 0.01, judged when those 2 s
+        come after the convergence on the last move (else the run is too short to show it)."""
+        gaze, end = summary["tasks"]["gaze"], summary["sim_time_s"]
+        moves, times = gaze["move_times_s"], gaze["time_to_converge_s"]
+        if moves:
+            if times[-1] is None:
+                left = end - moves[-1]
+                if left < cls.max_time_to_converge_s + CONVERGED_HOLD_S:
+                    return [f"gaze settling not shown: the run ends {left:.2f} s after the last move"]
+                return [f"gaze never converged after the move at {moves[-1]:.2f} s"]
+            left = end - (moves[-1] + times[-1])
+            if left < 2.0:  # the last 2 s still hold the transient
+                return [f"gaze settling not shown: the run ends {left:.2f} s after the convergence on the "
+                        "last move, the criterion needs the last 2 s"]
+        settle = gaze["error_range_last_2s"]
+        if not settle < 0.01:
+            return [f"gaze did not settle: error range {settle:.3g} over the last 2 s"]
+        return []
 
     @staticmethod
     def _constraint_metrics(log: dict, name: str, enabled: bool, violation_px, margin_px) -> dict:
