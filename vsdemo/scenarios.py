@@ -117,6 +117,12 @@ class Scenario:
         return failures
 
     @classmethod
+    def too_soon_to_tell(cls, window_s: float) -> bool:
+        """A move not converged yet with only ``window_s`` left cannot be judged: it may still
+        converge within max_time_to_converge_s and hold it for CONVERGED_HOLD_S."""
+        return window_s < cls.max_time_to_converge_s + CONVERGED_HOLD_S
+
+    @classmethod
     def slow_convergences(cls, summary: dict, task: str, event: str) -> list[str]:
         """A failure per target/goal move the task took longer than max_time_to_converge_s after;
         the last move, when the run ends too soon after it to tell (not converged, and less than
@@ -127,7 +133,7 @@ class Scenario:
         failures = []
         for i, (tc, t_event) in enumerate(zip(times, events)):
             window_s = (events[i + 1] if i + 1 < len(events) else summary["sim_time_s"]) - t_event
-            if tc is None and i == len(times) - 1 and window_s < limit + CONVERGED_HOLD_S:
+            if tc is None and i == len(times) - 1 and cls.too_soon_to_tell(window_s):
                 failures.append(f"{task} {event} {i}: convergence not shown: the run ends {window_s:.2f} s after "
                                 f"the {event}, the criterion allows {limit} s")
             elif tc is None:
@@ -310,7 +316,7 @@ class VisibilityScenario(GazeScenario):
         if moves:
             if times[-1] is None:
                 left = end - moves[-1]
-                if left < cls.max_time_to_converge_s + CONVERGED_HOLD_S:
+                if cls.too_soon_to_tell(left):
                     return [f"gaze settling not shown: the run ends {left:.2f} s after the last move"]
                 return [f"gaze never converged after the move at {moves[-1]:.2f} s"]
             left = end - (moves[-1] + times[-1])
