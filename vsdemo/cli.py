@@ -49,10 +49,10 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--video", action="store_true", help="headless: also record camera.mp4, external.mp4, preview.gif")
     # (UI options default to None so that --headless can refuse them; the defaults are UI_DEFAULTS)
-    p.add_argument("--host", help="UI bind address (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=int, help="UI port (default 8080)")
+    p.add_argument("--host", help=f"UI bind address (default {UI_DEFAULTS['host']}: this machine only)")
+    p.add_argument("--port", type=int, help=f"UI port (default {UI_DEFAULTS['port']})")
     p.add_argument("--runs", type=Path, metavar="DIR",
-                   help="UI: where the Record button creates its run folders (default runs/)")
+                   help=f"UI: where the Record button creates its run folders (default {UI_DEFAULTS['runs']}/)")
     return p
 
 def verdict(summary: dict) -> str:

@@ -10,20 +10,20 @@ balance margin, active constraints). Controls: scenario, pause/resume, reset, sc
 motion, record start/stop, task and constraint toggles, gains, a push.
 
 Modules: ``commands`` (UI -> loop, range checks), ``snapshot`` (loop -> UI), ``runner`` (the
-real-time loop), ``recording`` (record button), ``backends`` (child process or thread),
+real-time loop), ``recording`` (record button), ``backends`` (the loop's child process),
 ``viser_app`` (scene, panels, streaming), ``panel`` (camera image), ``server`` (run_ui),
 ``served`` (the UI in a thread plus headless Chromium, for tests and benchmarks).
 
 Threads and processes:
 
 - The simulation + controller (one :class:`vsdemo.loop.ClosedLoop`) run in a CHILD PROCESS
-  (multiprocessing, spawn) by default, paced in real time by
+  (multiprocessing, spawn), paced in real time by
   :class:`~vsdemo.ui.runner.RealTimeRunner` (deadline misses, lag and slips: see there).
   PyBullet (stepping, the camera render) and the scene streaming (``ViserUrdf.update_cfg``
   ~11 ms per call for JVRC-1, ~5 ms with :class:`~vsdemo.ui.viser_app._FastViserUrdf`) all hold
   the GIL, so in one process the streaming would take the loop's time (measured: real-time
   factor 0.86 / 0.70 / 0.56 with 0 / 1 / 2 clients in a thread, 0.93 / 0.87 / 0.79 in a child
-  process, ``gaze``, loaded machine). ``backend="thread"`` keeps one process (debugging). The
+  process, ``gaze``, loaded machine, when the UI was built; the thread variant is gone since). The
   figures with real browsers: ``python -m vsdemo.bench --sections ui`` and the README.
 - UI callbacks never touch the loop: they write a small locked :class:`Commands` object
   (latest value wins for settings, a list for one-shot events); the loop takes it at the start
@@ -39,6 +39,6 @@ Threads and processes:
 """
 
 from .commands import GAIN_RANGES, GAIN_TASKS, TOGGLES
-from .server import main, port_available, run_ui
+from .server import port_available, run_ui
 
-__all__ = ["GAIN_RANGES", "GAIN_TASKS", "TOGGLES", "main", "port_available", "run_ui"]
+__all__ = ["GAIN_RANGES", "GAIN_TASKS", "TOGGLES", "port_available", "run_ui"]

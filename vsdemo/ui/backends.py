@@ -1,6 +1,5 @@
-"""Where the real-time loop runs: a child process (the default: its own core and GIL) or a
-thread of the UI process. Both take commands in and hand the newest snapshot out, never
-blocking the loop on the UI."""
+"""Where the real-time loop runs: a child process (its own core and its own GIL), which takes
+commands in and hands the newest snapshot out, never blocking the loop on the UI."""
 
 from __future__ import annotations
 
@@ -65,32 +64,6 @@ class LatestSlot:
             return self._item, self._count
 
 
-class ThreadBackend:
-    """The loop in a thread of the UI process (one GIL for the loop and the scene streaming)."""
-
-    name = "thread"
-
-    def __init__(self, cfg: RunConfig, runs_dir: Path):
-        self.commands = Commands()
-        self.slot = LatestSlot()
-        self._stop = threading.Event()
-        self.runner = RealTimeRunner(cfg, self.commands, self.slot.put, self._stop, runs_dir)
-        self._thread = threading.Thread(target=self.runner.run, name="vsdemo-loop", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def latest(self) -> Snapshot | None:
-        return self.slot.get()
-
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-
-
 def _child_main(cfg: RunConfig, runs_dir: Path, queue, conn, stop) -> None:
     """The loop's process: commands from ``queue``, newest snapshot out through ``conn``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the UI, which stops us
@@ -141,8 +114,6 @@ def _child_main(cfg: RunConfig, runs_dir: Path, queue, conn, stop) -> None:
 class ProcessBackend:
     """The loop in a child process (spawn): it keeps its own core and its own GIL."""
 
-    name = "process"
-
     def __init__(self, cfg: RunConfig, runs_dir: Path):
         ctx = mp.get_context("spawn")
         self._queue = ctx.Queue()
@@ -162,8 +133,7 @@ class ProcessBackend:
         self._proc.start()
         self._send_end.close()  # the child holds the only writer: EOF when it exits
         # The loop runs at the priority the UI started with; this thread (which goes on to
-        # create viser's server and the stream) and the receiver below yield to it. Not in
-        # ThreadBackend: a loop thread shares the GIL with the UI's threads.
+        # create viser's server and the stream) and the receiver below yield to it.
         yield_to_the_loop()
         self._thread.start()
 

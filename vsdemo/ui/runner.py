@@ -101,7 +101,7 @@ class RealTimeRunner:
     """Runs one ClosedLoop in real time, applying :class:`Commands` and publishing snapshots."""
 
     def __init__(self, cfg: RunConfig, commands: Commands, publish: Callable[[Snapshot], None],
-                 stop: threading.Event | Any, runs_dir: Path = Path("runs")):
+                 stop: threading.Event | Any, runs_dir: Path):
         self.scenario_cfg = cfg  # the scenario as started (command-line --set included)
         self.cfg = cfg           # ... with the settings folded in: what the loop was built from
         self.commands = commands

@@ -1,9 +1,8 @@
-"""Serving the UI: check the port, start the loop's backend and the viser server, run until
-Ctrl-C (exit 0); ``python -m vsdemo.ui`` for a quick start without app.py."""
+"""Serving the UI (``python app.py``): check the port, start the loop's process and the viser
+server, run until Ctrl-C (exit 0)."""
 
 from __future__ import annotations
 
-import argparse
 import signal
 import socket
 import sys
@@ -12,7 +11,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
-from ..config import ConfigError, RunConfig, load_run_config
+from ..config import RunConfig
 
 if TYPE_CHECKING:
     from .viser_app import App
@@ -34,12 +33,11 @@ def port_available(host: str, port: int) -> bool:
     return True
 
 
-def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend: str = "process",
-           runs_dir: Path = Path("runs"), ready: Callable[[App], None] | None = None,
+def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
+           ready: Callable[[App], None] | None = None,
            stop: threading.Event | None = None) -> int:
     """Serve the interactive UI until Ctrl-C (exit 0). A port in use: one line, exit 2.
 
-    backend: "process" (the loop in a child process, the default) or "thread" (one process);
     runs_dir: where the record button creates its folders.
     ready(app) is called once the server is up; setting ``stop`` ends the UI like Ctrl-C
     (both for tests and measurements that run the UI in a thread).
@@ -54,7 +52,7 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
     # Imported only now: a port in use must give its one line before PyBullet prints its banner.
     import viser
 
-    from .backends import ProcessBackend, ThreadBackend
+    from .backends import ProcessBackend
     from .viser_app import App
 
     sim = server = app = None
@@ -65,7 +63,7 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, signal.default_int_handler)
     try:
-        sim = (ProcessBackend if backend == "process" else ThreadBackend)(cfg, runs_dir)
+        sim = ProcessBackend(cfg, runs_dir)
         sim.start()  # the process backend lowers this thread's priority: see ProcessBackend.start
         server = viser.ViserServer(host=host, port=port, verbose=False)
         if server.get_port() != port:  # lost a race for the port
@@ -75,9 +73,8 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
         app = App(server, sim, cfg)
         app.start()
         shown = f"[{host}]" if ":" in host else host  # the address bound (localhost may resolve to another)
-        where = "a child process" if sim.name == "process" else "a thread"
-        print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in {where}; Ctrl-C to quit)",
-              flush=True)
+        print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in a child process; "
+              "Ctrl-C to quit)", flush=True)
         if ready is not None:
             ready(app)
         while sim.alive():
@@ -98,21 +95,4 @@ def run_ui(cfg: RunConfig, host: str = "127.0.0.1", port: int = 8080, *, backend
             server.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m vsdemo.ui [--scenario gaze] [--port 8080]`` (app.py wires the same entry point)."""
-    p = argparse.ArgumentParser(prog="python -m vsdemo.ui")
-    p.add_argument("--scenario", default="gaze")
-    p.add_argument("--set", dest="assignments", action="append", default=[])
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--backend", choices=("process", "thread"), default="process")
-    args = p.parse_args(argv)
-    try:
-        cfg = load_run_config(args.scenario, assignments=args.assignments)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return run_ui(cfg, args.host, args.port, backend=args.backend)
 

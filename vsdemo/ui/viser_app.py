@@ -757,6 +757,5 @@ class App:
                                      " · {:.1f} cm, {:.2f} rad".format(s.hand_error[0] * 100, s.hand_error[1]))),
             ("active constraints", self._active_constraints(s)),
             ("target (sim)", target),
-            ("loop runs in", "a child process" if self.backend.name == "process" else "a thread"),
         ]
         return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
