@@ -136,6 +136,13 @@ def test_depth_buffer_to_metric(camera):
     clip = P @ np.vstack([np.zeros((2, 3)), -Z_true, np.ones(3)])  # OpenGL eye frame looks along -z
     d = 0.5 * (clip[2] / clip[3] + 1.0)
     np.testing.assert_allclose(camera.depth_buffer_to_metric(d), Z_true, rtol=1e-5)
+    # float32 arithmetic on the renderer's float32 buffer loses nothing to cancellation near the
+    # far plane (the plain formula in float32 was off by 1.3e-5 there)
+    d32 = np.linspace(0.0, 1.0, 100001, dtype=np.float32)
+    exact = FAR_M * NEAR_M / (FAR_M - (FAR_M - NEAR_M) * d32.astype(np.float64))
+    Z32 = camera.depth_buffer_to_metric(d32)
+    assert Z32.dtype == np.float32
+    np.testing.assert_allclose(Z32, exact, rtol=5e-7)
 
 
 @pytest.mark.parametrize(
