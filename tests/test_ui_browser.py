@@ -70,7 +70,7 @@ def describe(s) -> str:
 
 def start_ui_process(port: int) -> subprocess.Popen:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "vsdemo.ui", "--scenario", "gaze", "--port", str(port)],
+        [sys.executable, "app.py", "--scenario", "gaze", "--port", str(port)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     deadline = time.monotonic() + 90
@@ -97,7 +97,7 @@ def test_port_in_use_is_one_line_exit_2_and_ctrl_c_exits_0():
     port = free_port()
     proc = start_ui_process(port)
     try:
-        r = subprocess.run([sys.executable, "-m", "vsdemo.ui", "--port", str(port)], cwd=ROOT,
+        r = subprocess.run([sys.executable, "app.py", "--port", str(port)], cwd=ROOT,
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
@@ -365,10 +365,10 @@ def test_ui_in_a_real_browser(browser_ui):
     log("second tab and garbage checked")
     s = ui.snapshot()
     assert s.status == "running" and not s.fell
-    from vsdemo.ui import GAIN_RANGES
+    from vsdemo.ui.commands import gain_ranges
 
-    for gains in s.gains.values():  # every gain in the loop is still finite and in its range
-        assert all(lo <= v <= hi for v, (lo, hi) in zip(gains, GAIN_RANGES.values())), s.gains
+    for task, gains in s.gains.items():  # every gain in the loop is still finite and in its range
+        assert all(lo <= v <= hi for v, (lo, hi) in zip(gains, gain_ranges(task))), s.gains
     poll(lambda: app.gain_task.value in app._gains and math.isfinite(app.k_slider.value)
          and app.zeta_slider.value >= 0, 10, "the UI to show valid values again")
 

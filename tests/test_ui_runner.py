@@ -6,10 +6,12 @@ period, without the sleeping), so the tests are deterministic and fast."""
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from vsdemo.config import load_run_config
@@ -100,6 +102,9 @@ def test_gains_are_clamped_into_their_ranges(occlusion_runner):
     step(r, 1)
     k, zeta, w = r.gains()["gaze"]
     assert k == 200.0 and zeta == 0.0 and w == 50.0
+    r.commands.set(("gains", "posture"), (10.0, 1.0, 3000.0))  # the posture stays below the CoM
+    step(r, 1)
+    assert r.gains()["posture"] == (10.0, 1.0, 100.0)
 
 
 def test_model_error_toggle_rebuilds_the_model(tmp_path):
@@ -134,6 +139,26 @@ def test_the_goal_gizmo_sets_the_pbvs_goal(tmp_path):
         r.commands.set("hand_goal", (0.4, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0))
         step(r, 1)
         assert r.loop.hand_goal(r.loop.t).translation[0] == 3.0
+    finally:
+        r.loop.close()
+
+
+def test_a_hand_goal_dragged_far_away_keeps_the_robot_up(tmp_path):
+    """The goal gizmo dropped near the floor, 0.95 m from the hand: the hand reaches toward it at
+    a bounded pace (the PBVS spring saturates). Unsaturated, the QP flung the free left arm to
+    9-12 rad/s into its joint-limit damper, went infeasible at 0.6 s and the robot fell at 2.4 s."""
+    r = make_runner("hand_pbvs_model_error", tmp_path)
+    try:
+        step(r, 2)
+        w, x, y, z = pin.Quaternion(r.loop.hand_goal(r.loop.t).rotation).coeffs()[[3, 0, 1, 2]]
+        r.commands.set("hand_goal", (0.40, -0.25, 0.05, w, x, y, z))
+        fastest = 0.0
+        for _ in range(800):  # 4 s
+            step(r, 1)
+            fastest = max(fastest, float(np.abs(r.loop.controller.state.v[6:]).max()))
+            assert not r.loop.monitor.fall.fell, r.loop.monitor.fall.reason
+        assert r.loop.controller.stats.qp_failures == 0
+        assert fastest < 4.0, fastest  # rad/s (11.9 unsaturated)
     finally:
         r.loop.close()
 
@@ -218,6 +243,60 @@ def test_record_into_an_unusable_folder_is_a_notice(tmp_path):
     assert r.notice.startswith("cannot record: --runs ") and "cannot create" in r.notice, r.notice
     assert r.loop.tick == 3  # the loop runs on
     r.loop.close()
+
+
+def test_recording_with_the_gaze_unticked_records_a_run_without_it(tmp_path):
+    """Record after unticking the gaze: the scenario is rebuilt without the task (the recording's
+    config says so) and the loop runs on; the summary says the task was off. (The scenario's log
+    row read the absent task: an AttributeError on the first recorded tick.)"""
+    r = make_runner("gaze_occlusion", tmp_path)
+    try:
+        step(r, 2)
+        r.commands.set("gaze", False)
+        step(r, 1)
+        r.commands.event("record", True)
+        step(r, 20)
+        assert r.error == "" and r.recording is not None and r.loop.gaze is None
+        out = r.recording.out_dir
+        r.commands.event("record", False)
+        step(r, 1)
+        assert not load_run_config(config_file=out / "config.yaml").gaze.enabled
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["tasks"]["gaze"]["enabled"] is False
+        assert any("gaze: the task was off" in f for f in summary["success"]["failures"]), summary["success"]
+    finally:
+        r.loop.close()
+
+
+def test_reset_with_the_hand_unticked_rebuilds_without_the_gaze_on_it(tmp_path):
+    """hand_pbvs_model_error's gaze centres the hand's marker: with the hand unticked, Reset (and
+    Record, the model error) rebuild without either (the config refused a gaze with nothing to
+    look at, so the running scenario stayed: a fallen robot could not be reset)."""
+    r = make_runner("hand_pbvs_model_error", tmp_path)
+    try:
+        step(r, 3)
+        r.commands.set("hand", False)
+        step(r, 1)
+        builds = r.build_count
+        r.commands.event("reset")
+        step(r, 1)
+        assert r.build_count == builds + 1 and r.loop.tick == 1 and r.notice == ""
+        assert r.toggles()["hand"] is False and r.toggles()["gaze"] is False
+        r.commands.set("hand", True)  # back: the gaze with it, as the scenario has them
+        step(r, 1)
+        assert r.toggles()["hand"] is True and r.toggles()["gaze"] is True
+    finally:
+        r.loop.close()
+
+
+def test_the_hand_goal_is_a_toggle_without_a_camera_when_the_pose_comes_from_the_model(tmp_path):
+    """self_collision servoes the hand on the model's pose (no camera): its hand task can be
+    switched and its goal gizmo shown (the UI shows the gizmo where the hand toggle exists)."""
+    r = make_runner("self_collision", tmp_path)
+    try:
+        assert r.toggles()["hand"] is True and r.toggles()["gaze"] is None
+    finally:
+        r.loop.close()
 
 
 def test_convergence_watch_says_not_converging_after_an_unreachable_move():

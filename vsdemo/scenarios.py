@@ -129,6 +129,8 @@ class Scenario:
         that time and the hold left), is said not shown (a run shortened with --duration)."""
         limit = cls.max_time_to_converge_s
         metrics = summary["tasks"][task]
+        if not metrics.get("enabled", True):
+            return cls.task_off(task)
         times, events = metrics["time_to_converge_s"], metrics[f"{event}_times_s"]
         failures = []
         for i, (tc, t_event) in enumerate(zip(times, events)):
@@ -142,6 +144,11 @@ class Scenario:
             elif tc > limit:
                 failures.append(f"{task} {event} {i}: converged in {tc:.2f} s (> {limit} s)")
         return failures
+
+    @staticmethod
+    def task_off(task: str) -> list[str]:
+        """The failure of a run whose scenario task was not built (the UI's box unticked)."""
+        return [f"{task}: the task was off ({task}.enabled: false), its criteria cannot be met"]
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
@@ -157,18 +164,23 @@ class GazeScenario(Scenario):
 
     def row(self) -> dict:
         loop = self.loop
+        gaze = loop.gaze
+        if gaze is None:  # built with gaze.enabled false (the UI's gaze box unticked): nothing servoed
+            return {"truth.gaze.error": np.full(2, np.nan), "tasks.gaze.error": np.full(2, np.nan),
+                    "tasks.gaze.weight": 0.0, "features.target.px": np.full(2, np.nan),
+                    "features.target.visible": False}
         t = loop.t - loop.dt  # the tick that just ran
         e_true = np.full(2, np.nan)
         if not loop.target_hidden(t):
             P = loop.true_target_in_camera()
             if P[2] > 0:
-                e_true = P[:2] / P[2] - loop.gaze.desired_xy
-        f = loop.gaze.feature
+                e_true = P[:2] / P[2] - gaze.desired_xy
+        f = gaze.feature
         u, v = loop.camera.normalized_to_pixel(f.x, f.y)
         return {
             "truth.gaze.error": e_true,
-            "tasks.gaze.error": loop.gaze.error(),
-            "tasks.gaze.weight": loop.gaze.weight * loop.gaze.fade,
+            "tasks.gaze.error": gaze.error(),
+            "tasks.gaze.weight": gaze.weight * gaze.fade,
             "features.target.px": np.array([u, v], dtype=float),
             "features.target.visible": bool(f.visible),
         }
@@ -178,15 +190,17 @@ class GazeScenario(Scenario):
         t = log["t"]
         err = np.max(np.abs(log["truth.gaze.error"]), axis=1)  # ‖e‖∞, NaN while hidden
         moves = [m.t_s for m in cfg.target.moves]
-        last = t >= t[-1] - 2.0
+        last = err[t >= t[-1] - 2.0]
+        last = last[np.isfinite(last)]
         frames = log["camera.frame"]
         return {
             "tasks": {
                 "gaze": {
+                    "enabled": cfg.gaze.enabled,
                     "final_error": float(err[-1]) if np.isfinite(err[-1]) else None,
                     "time_to_converge_s": convergence_times(t, err, moves, cfg.gaze.converged_below),
                     "move_times_s": [m for m in moves if m <= t[-1]],
-                    "error_range_last_2s": float(np.nanmax(err[last]) - np.nanmin(err[last])),
+                    "error_range_last_2s": float(last.max() - last.min()) if last.size else None,
                     "frames": int(frames.sum()),
                     "lost_frames": int((frames & ~log["features.target.visible"]).sum()),
                     "use_Le_dot": cfg.gaze.use_Le_dot,
@@ -312,6 +326,8 @@ class VisibilityScenario(GazeScenario):
         """The gaze settled: its error's range over the last 2 s under 0.01, judged when those 2 s
         come after the convergence on the last move (else the run is too short to show it)."""
         gaze, end = summary["tasks"]["gaze"], summary["sim_time_s"]
+        if not gaze.get("enabled", True):
+            return cls.task_off("gaze")
         moves, times = gaze["move_times_s"], gaze["time_to_converge_s"]
         if moves:
             if times[-1] is None:
@@ -324,6 +340,8 @@ class VisibilityScenario(GazeScenario):
                 return [f"gaze settling not shown: the run ends {left:.2f} s after the convergence on the "
                         "last move, the criterion needs the last 2 s"]
         settle = gaze["error_range_last_2s"]
+        if settle is None:
+            return ["gaze settling not shown: the target was out of sight over the last 2 s"]
         if not settle < 0.01:
             return [f"gaze did not settle: error range {settle:.3g} over the last 2 s"]
         return []
@@ -352,12 +370,16 @@ class HandScenario(Scenario):
 
     def row(self) -> dict:
         loop = self.loop
+        hand = loop.hand
+        if hand is None:  # built with hand.enabled false (the UI's hand box unticked): nothing servoed
+            return {"truth.hand.error": np.full(6, np.nan), "tasks.hand.error": np.full(6, np.nan),
+                    "tasks.hand.weight": 0.0, "features.hand_marker.visible": False}
         T_d_p = loop.hand_goal(loop.t - loop.dt).actInv(loop.true_hand_placement())
         return {
             "truth.hand.error": np.concatenate([T_d_p.translation, theta_u(T_d_p.rotation)]),
-            "tasks.hand.error": loop.hand.error(),
-            "tasks.hand.weight": loop.hand.weight * loop.hand.fade,
-            "features.hand_marker.visible": bool(loop.hand.visible),
+            "tasks.hand.error": hand.error(),
+            "tasks.hand.weight": hand.weight * hand.fade,
+            "features.hand_marker.visible": bool(hand.visible),
         }
 
     @classmethod
@@ -372,7 +394,9 @@ class HandScenario(Scenario):
         return {
             "tasks": {
                 "hand": {
-                    "final_error": {"position_m": float(pos[-1]), "rotation_rad": float(rot[-1])},
+                    "enabled": h.enabled,
+                    "final_error": ({"position_m": float(pos[-1]), "rotation_rad": float(rot[-1])}
+                                    if np.isfinite(pos[-1]) else None),
                     "time_to_converge_s": convergence_times(t, both, goals, 1.0),
                     "goal_times_s": [g for g in goals if g <= t[-1]],
                     "lost_frames": int((frames & ~log["features.hand_marker.visible"]).sum()),

@@ -16,6 +16,18 @@ PUSH_DURATION_S = 0.2
 # Gains the UI may set: (k range, damping ratio range, weight range).
 GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.0, 3.0), "w": (0.0, 3000.0)}
 GAIN_TASKS = ("gaze", "hand", "com", "base_orientation", "posture")
+# Lower weight caps: the posture stays well below the CoM (1000), the pseudo-hierarchy of eq. 33
+# the balance relies on. From a (re)start in torque mode, through the first contact's jolt, a
+# posture weight of 200 drove a leg joint to 37-44 rad/s and the QP went infeasible (stand,
+# self_collision), 600 made the standing robot fall; at 30 and 100 (1000 times the default)
+# nothing moved faster than the jolt itself (2.8-3.8 rad/s), also set in the middle of a run.
+MAX_WEIGHT = {"posture": 100.0}
+
+
+def gain_ranges(task: str) -> tuple[tuple[float, float], ...]:
+    """(k, damping ratio, weight) ranges of ``task``'s gains in the UI."""
+    (k, zeta, (w_lo, w_hi)) = GAIN_RANGES.values()
+    return k, zeta, (w_lo, MAX_WEIGHT.get(task, w_hi))
 # What the UI switches on and off. Tasks and constraints switch live; the modelling error
 # (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
 TOGGLES = ("gaze", "hand", "fov", "occlusion", "self_collision", "use_Le_dot", "model_error")
@@ -91,11 +103,11 @@ def clamp_target(p) -> np.ndarray | None:
     return np.array([min(max(a[i], lo), hi) for i, (lo, hi) in enumerate(TARGET_BOX_M)])
 
 
-def clamp_gains(value) -> tuple[float, float, float] | None:
+def clamp_gains(value, task: str) -> tuple[float, float, float] | None:
     a = finite_vector(value, 3)
     if a is None:
         return None
-    return tuple(float(min(max(x, lo), hi)) for x, (lo, hi) in zip(a, GAIN_RANGES.values()))
+    return tuple(float(min(max(x, lo), hi)) for x, (lo, hi) in zip(a, gain_ranges(task)))
 
 
 def clamp_push(value) -> np.ndarray | None:

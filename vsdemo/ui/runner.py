@@ -55,7 +55,7 @@ def available_toggles(cfg: RunConfig) -> dict[str, bool]:
     """Which toggles make sense in a scenario: a task needs what it servoes, occlusion a wall,
     the modelling error the hand task it is about (paper IV-B)."""
     camera = cfg.camera.enabled
-    hand = camera and bool(cfg.hand.goals)
+    hand = bool(cfg.hand.goals) and (camera or cfg.hand.pose_source == "model")  # model: no camera needed
     gaze = camera and (cfg.target.enabled or (hand and cfg.hand.gaze_on_hand))  # the target, or the hand
     return {"gaze": gaze, "hand": hand, "fov": camera and (cfg.target.enabled or cfg.landmark.enabled),
             "occlusion": camera and cfg.wall.enabled, "self_collision": True,
@@ -94,6 +94,9 @@ def fold_settings(cfg: RunConfig, settings: dict) -> RunConfig:
         elif isinstance(key, tuple) and key[0] == "gains":
             k, zeta, w = value
             put(CONFIG_SECTION[key[1]], {"kp": k, "damping_ratio": zeta, "weight": w})
+    if (settings.get("hand") is False and "gaze" not in settings and cfg.gaze.enabled
+            and cfg.hand.gaze_on_hand and not cfg.target.enabled):
+        put(("gaze",), {"enabled": False})  # it looked at the hand's marker, which goes with the hand
     return config_from_data(merge(to_plain(cfg), override)) if override else cfg
 
 
@@ -262,7 +265,7 @@ class RealTimeRunner:
         elif key in TOGGLES:
             self._toggle(key, bool(value))
         elif isinstance(key, tuple) and len(key) == 2 and key[0] == "gains" and key[1] in GAIN_TASKS:
-            gains = clamp_gains(value)
+            gains = clamp_gains(value, key[1])
             task = self._task(key[1])
             if gains is None or task is None:
                 return

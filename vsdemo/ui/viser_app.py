@@ -16,7 +16,7 @@ from collections import deque
 import numpy as np
 
 from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
-from .commands import GAIN_RANGES, GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target
+from .commands import GAIN_RANGES, GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target, gain_ranges
 from .panel import camera_panel_image, placeholder_image
 from .runner import config_toggles
 from .snapshot import Snapshot
@@ -507,6 +507,7 @@ class App:
         k, zeta, w = self._gains[task]
         self._suppress_gain_events = True
         try:
+            self.w_slider.max = gain_ranges(task)[2][1]
             self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w
         finally:
             self._suppress_gain_events = False
@@ -519,7 +520,7 @@ class App:
             self.gain_task.value = "gaze"
             return
         raw = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
-        gains = clamp_gains(raw)
+        gains = clamp_gains(raw, task)
         if gains is None:
             self._show_gains()  # NaN or garbage from a client: every tab shows the valid values again
             return
@@ -713,7 +714,7 @@ class App:
                 slider.value = 60.0
         task = self.gain_task.value
         shown = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
-        if task in self._gains and clamp_gains(shown) != tuple(shown):
+        if task in self._gains and clamp_gains(shown, task) != tuple(shown):
             self._show_gains()
 
     def _update_alert(self, s: Snapshot) -> None:
