@@ -23,14 +23,15 @@ GAIN_TASKS = ("gaze", "hand", "com", "base_orientation", "posture")
 # nothing moved faster than the jolt itself (2.8-3.8 rad/s), also set in the middle of a run.
 MAX_WEIGHT = {"posture": 100.0}
 
+# What the UI switches on and off. Tasks and constraints switch live; the modelling error
+# (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
+TOGGLES = ("gaze", "hand", "fov", "occlusion", "self_collision", "use_Le_dot", "model_error")
+
 
 def gain_ranges(task: str) -> tuple[tuple[float, float], ...]:
     """(k, damping ratio, weight) ranges of ``task``'s gains in the UI."""
     (k, zeta, (w_lo, w_hi)) = GAIN_RANGES.values()
     return k, zeta, (w_lo, MAX_WEIGHT.get(task, w_hi))
-# What the UI switches on and off. Tasks and constraints switch live; the modelling error
-# (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
-TOGGLES = ("gaze", "hand", "fov", "occlusion", "self_collision", "use_Le_dot", "model_error")
 
 
 class Commands:
