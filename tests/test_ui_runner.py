@@ -101,10 +101,10 @@ def test_gains_are_clamped_into_their_ranges(occlusion_runner):
     r.commands.set(("gains", "gaze"), (1e6, -1.0, 50.0))
     step(r, 1)
     k, zeta, w = r.gains()["gaze"]
-    assert k == 200.0 and zeta == 0.0 and w == 50.0
+    assert k == 200.0 and zeta == 0.5 and w == 50.0  # no less damped than ζ = 0.5
     r.commands.set(("gains", "posture"), (10.0, 1.0, 3000.0))  # the posture stays below the CoM
     step(r, 1)
-    assert r.gains()["posture"] == (10.0, 1.0, 100.0)
+    assert r.gains()["posture"] == (10.0, 1.0, 10.0)
 
 
 def test_model_error_toggle_rebuilds_the_model(tmp_path):
@@ -277,11 +277,17 @@ def test_reset_with_the_hand_unticked_rebuilds_without_the_gaze_on_it(tmp_path):
         step(r, 3)
         r.commands.set("hand", False)
         step(r, 1)
+        for gaze in (False, True):  # the gaze unticked and ticked again, live: it still goes
+            r.commands.set("gaze", gaze)
+            step(r, 1)
         builds = r.build_count
         r.commands.event("reset")
         step(r, 1)
         assert r.build_count == builds + 1 and r.loop.tick == 1 and r.notice == ""
         assert r.toggles()["hand"] is False and r.toggles()["gaze"] is False
+        r.commands.set("gaze", True)  # nothing to look at: refused, said why
+        step(r, 1)
+        assert r.toggles()["gaze"] is False and "tick the hand first" in r.notice
         r.commands.set("hand", True)  # back: the gaze with it, as the scenario has them
         step(r, 1)
         assert r.toggles()["hand"] is True and r.toggles()["gaze"] is True
@@ -295,6 +301,8 @@ def test_the_hand_goal_is_a_toggle_without_a_camera_when_the_pose_comes_from_the
     r = make_runner("self_collision", tmp_path)
     try:
         assert r.toggles()["hand"] is True and r.toggles()["gaze"] is None
+        # torque-controlled: a model error would also corrupt the gravity compensation (and fell it)
+        assert r.toggles()["model_error"] is None
     finally:
         r.loop.close()
 

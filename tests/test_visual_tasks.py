@@ -1,6 +1,9 @@
 """The visual tasks as QP terms: eq. 14 expanded, and their acceleration model (eq. 8) against
 finite differences of the feature along a trajectory with q̈ ≠ 0."""
 
+import math
+import warnings
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -13,6 +16,7 @@ from vsdemo.features import (
     theta_u,
 )
 from vsdemo.perception import PointEstimate
+from vsdemo.vision import TargetMeasurement
 from vsdemo.qp import QPLayout
 from vsdemo.state import LOCAL, RobotState
 from vsdemo.tasks.ibvs import ImagePointTask
@@ -100,6 +104,26 @@ def test_lost_feature_fades_out_and_back(robot, sample):
     for _ in range(3):
         task.set_feature(PointEstimate())
     assert task.objective(state).weight == 0.0
+
+
+def test_a_point_predicted_out_to_infinity_stays_unknown_without_raising():
+    """Out of sight, a point predicted under a turning camera at a depth clamped near zero runs
+    off toward infinity; far off it becomes unknown (it overflowed, then raised ValueError on the
+    infinite point and stopped the loop), and the gaze task takes it for no feature."""
+    p = PointEstimate(0.5, 0.2, 1e-3)
+    twist = np.array([1.0, 0.0, 1.0, 0.0, 2.0, 0.0])  # toward the point and turning: ẋ ~ 1/Z
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow on the way either
+        for _ in range(200):
+            p.predict(twist, 0.005)
+    assert np.isnan([p.x, p.y, p.Z]).all()
+    task = ImagePointTask("gaze", 0, 1.0, 1.0, 1.0, slice(0, 6), 6, (0.0, 0.0), True, 0.0, 0.005)
+    task.set_feature(PointEstimate(p.x, p.y, p.Z, visible=True))
+    assert not task.has_feature()
+    # a measurement that is not finite is no sighting (its point was then predicted: it raised)
+    p.correct(TargetMeasurement(detected=True, x=math.inf, y=0.0, Z_m=1.0), t=1.0)
+    assert not p.visible
+    p.predict(twist, 0.005)
 
 
 def pose_error(robot, q, T_world_goal, frame_id):

@@ -25,6 +25,9 @@ from .render import CameraImage
 from .vision import ColorBlobDetector, TargetMeasurement, to_hsv
 
 
+MAX_PREDICTED_XY = 100.0  # normalized image coordinates (89.4° off the optical axis): no longer a view
+
+
 @dataclass
 class PointEstimate:
     """The controller's belief of one image point: normalized x, y and depth Z [m].
@@ -42,7 +45,8 @@ class PointEstimate:
     t_measured: float = -math.inf
 
     def correct(self, m: TargetMeasurement, t: float) -> None:
-        self.visible = bool(m.detected and np.isfinite(m.Z_m) and m.Z_m > 0)
+        self.visible = bool(m.detected and math.isfinite(m.x) and math.isfinite(m.y)
+                            and math.isfinite(m.Z_m) and m.Z_m > 0)
         if self.visible:
             self.x, self.y, self.Z = float(m.x), float(m.y), float(m.Z_m)
             self.t_measured = t
@@ -51,13 +55,20 @@ class PointEstimate:
         return t - self.t_measured <= horizon_s
 
     def predict(self, v_camera: np.ndarray, dt: float) -> None:
-        """One Euler step of a static point's image motion under camera twist v_camera (LOCAL)."""
-        if not np.isfinite(self.Z):
+        """One Euler step of a static point's image motion under camera twist v_camera (LOCAL).
+
+        A point long out of sight may be predicted off toward infinity (the camera turning away,
+        a depth clamped near zero): beyond MAX_PREDICTED_XY it becomes unknown (NaN) until it is
+        seen again, which the tasks take for no feature (the prediction overflowed there, then
+        raised on the infinite point and stopped the loop)."""
+        if not (math.isfinite(self.x) and math.isfinite(self.y) and math.isfinite(self.Z)):
             return
         xdot, ydot, Zdot = point_feature_rates(self.x, self.y, self.Z, v_camera)
         self.x += xdot * dt
         self.y += ydot * dt
         self.Z = max(self.Z + Zdot * dt, 1e-3)
+        if not (abs(self.x) < MAX_PREDICTED_XY and abs(self.y) < MAX_PREDICTED_XY):
+            self.x = self.y = self.Z = math.nan
 
 
 class LinkPoseEstimate:

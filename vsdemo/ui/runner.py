@@ -59,7 +59,13 @@ def available_toggles(cfg: RunConfig) -> dict[str, bool]:
     gaze = camera and (cfg.target.enabled or (hand and cfg.hand.gaze_on_hand))  # the target, or the hand
     return {"gaze": gaze, "hand": hand, "fov": camera and (cfg.target.enabled or cfg.landmark.enabled),
             "occlusion": camera and cfg.wall.enabled, "self_collision": True,
-            "use_Le_dot": gaze or hand, "model_error": hand}
+            # position mode, as the paper's: with torques the offset corrupts the gravity compensation
+            "use_Le_dot": gaze or hand, "model_error": hand and cfg.sim.command == "position"}
+
+
+def gaze_needs_hand(cfg: RunConfig) -> bool:
+    """The gaze centres the hand's marker (no target): it cannot be built without the hand."""
+    return cfg.hand.gaze_on_hand and not cfg.target.enabled
 
 
 def config_toggles(cfg: RunConfig) -> dict[str, bool | None]:
@@ -94,9 +100,8 @@ def fold_settings(cfg: RunConfig, settings: dict) -> RunConfig:
         elif isinstance(key, tuple) and key[0] == "gains":
             k, zeta, w = value
             put(CONFIG_SECTION[key[1]], {"kp": k, "damping_ratio": zeta, "weight": w})
-    if (settings.get("hand") is False and "gaze" not in settings and cfg.gaze.enabled
-            and cfg.hand.gaze_on_hand and not cfg.target.enabled):
-        put(("gaze",), {"enabled": False})  # it looked at the hand's marker, which goes with the hand
+    if settings.get("hand") is False and gaze_needs_hand(cfg):
+        put(("gaze",), {"enabled": False})  # it looks at the hand's marker, which goes with the hand
     return config_from_data(merge(to_plain(cfg), override)) if override else cfg
 
 
@@ -286,6 +291,8 @@ class RealTimeRunner:
         elif part is not None:
             self.settings[name] = on
             part.enabled = on
+        elif name == "gaze" and on and gaze_needs_hand(self.scenario_cfg) and self.loop.hand is None:
+            self.notice = "the gaze centres the hand's marker here: tick the hand first"
         else:
             settings = {**self.settings, name: on}
             if self.build(settings=settings):

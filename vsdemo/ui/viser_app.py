@@ -507,7 +507,7 @@ class App:
         k, zeta, w = self._gains[task]
         self._suppress_gain_events = True
         try:
-            self.w_slider.max = gain_ranges(task)[2][1]
+            (_, self.k_slider.max), _, (_, self.w_slider.max) = gain_ranges(task)
             self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w
         finally:
             self._suppress_gain_events = False
