@@ -93,7 +93,8 @@ def monkey_run(scenario: str, seed: int, sim_seconds: float, max_push_N: float, 
         found["qp_failures"] += stats.qp_failures - failures_before
         failures_before = stats.qp_failures
         if runner.loop.monitor.fall.fell:
-            found["falls"].append(f"t={t_sim:.2f} ({runner.loop.monitor.fall.reason}) after {actions[-5:]}")
+            found["falls"].append(f"t={t_sim:.2f} ({runner.loop.monitor.fall.reason}) after {actions[-5:]}, "
+                                  f"the UI's settings {runner.settings}")
             runner.commands.event("reset")
             actions.append(f"t={t_sim:.2f} reset (after the fall)")
         t_sim += cfg.sim.dt_control_s

@@ -94,9 +94,9 @@ hand:                      # PBVS pose task (eq. 14, features eq. 20-22 + theta-
   kp: 10.0
   damping_ratio: 1.0
   weight: 100.0            # same level as the gaze (eq. 33: CoM > visual tasks > posture)
-  max_error_m: 0.2         # the spring of eq. 12 pulls with at most kp × these errors, so a far
-  max_error_rad: 0.5       # goal is approached at ~kp·0.2/b = 0.3 m/s (unsaturated, a goal 1 m off
-                           # flung the free arm to 9 rad/s and the robot fell); the scenarios' errors stay below
+  max_pull_m_s2: 2.0       # the spring of eq. 12 pulls with at most these (kp·e capped), so a far
+  max_pull_rad_s2: 5.0     # goal is approached at ~2/b = 0.3 m/s (uncapped, a goal 1 m off flung the
+                           # free arm to 9 rad/s and the robot fell); the scenarios' pulls stay below
   use_Le_dot: true
   fade_s: 0.2
   pose_source: vision      # vision: marker dots + cv2.solvePnP (closed loop) | model: forward

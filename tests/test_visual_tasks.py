@@ -152,8 +152,9 @@ def test_pbvs_acceleration_model_matches_finite_differences(robot, sample, use_L
 
 
 def test_pbvs_spring_saturates_beyond_its_bounds(robot, sample):
-    """Eq. 12 exactly below max_error_m / max_error_rad; beyond, the stiffness term pulls as if the
-    error had the bound's size, in the same direction (the damping term is unchanged)."""
+    """Eq. 12 exactly while the spring's pull kp·e is within max_pull_m_s2 / max_pull_rad_s2;
+    beyond, the pull is scaled down to the bound's size, in the same direction (the damping term
+    is unchanged)."""
     q, v, a, state, _ = sample
     fid = robot.hand_frame_ids["right_hand"]
     kp, kd = 10.0, 6.0
@@ -165,17 +166,16 @@ def test_pbvs_spring_saturates_beyond_its_bounds(robot, sample):
         return r, task.error()
 
     free = PoseTask("hand", fid, kp, kd, 1.0, slice(0, robot.nv), robot.nv, True, 0.0, 0.005)
-    capped = PoseTask("hand", fid, kp, kd, 1.0, slice(0, robot.nv), robot.nv, True, 0.0, 0.005, 0.2, 0.5)
-    near = ([0.05, -0.1, 0.08], [0.1, 0.2, -0.1])  # |t| 0.14 m, |θu| 0.24 rad: inside both bounds
+    capped = PoseTask("hand", fid, kp, kd, 1.0, slice(0, robot.nv), robot.nv, True, 0.0, 0.005, 2.0, 5.0)
+    near = ([0.05, -0.1, 0.08], [0.1, 0.2, -0.1])  # pulls 1.4 m/s², 2.4 rad/s²: inside both bounds
     np.testing.assert_array_equal(acceleration(capped, *near)[0], acceleration(free, *near)[0])
-    far = ([0.6, -0.5, 0.3], [0.9, 0.3, -0.6])     # |t| 0.84 m, |θu| 1.12 rad
+    far = ([0.6, -0.5, 0.3], [0.9, 0.3, -0.6])     # pulls 8.4 m/s², 11.2 rad/s²
     r_free, e = acceleration(free, *far)
     r_capped, _ = acceleration(capped, *far)
-    # r = kp (−e_sat) + (damping and drift, the same in both): the difference is kp (e − e_sat)
-    e_sat = e.copy()
-    e_sat[:3] *= 0.2 / np.linalg.norm(e[:3])
-    e_sat[3:] *= 0.5 / np.linalg.norm(e[3:])
-    np.testing.assert_allclose(r_capped - r_free, kp * (e - e_sat), atol=1e-12)
+    pull = -kp * e
+    pull_capped = np.concatenate([pull[:3] * 2.0 / np.linalg.norm(pull[:3]), pull[3:] * 5.0 / np.linalg.norm(pull[3:])])
+    # r = pull + (damping and drift, the same in both)
+    np.testing.assert_allclose(r_capped - r_free, pull_capped - pull, atol=1e-12)
 
 
 def test_marker_pose_from_image_matches_truth(robot):

@@ -218,8 +218,8 @@ class HandConfig:
     kp: float = nonneg()
     damping_ratio: float = nonneg()
     weight: float = nonneg()
-    max_error_m: float = positive()         # the spring's pull saturates at these errors
-    max_error_rad: float = positive()
+    max_pull_m_s2: float = positive()       # the spring's pull k·e saturates at these sizes
+    max_pull_rad_s2: float = positive()
     use_Le_dot: bool
     fade_s: float = nonneg()
     pose_source: Literal["vision", "model"]  # vision: marker + solvePnP | model: open loop (FK)

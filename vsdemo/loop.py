@@ -212,7 +212,7 @@ class ClosedLoop:
                 self.hand_goals.insert(0, (0.0, self.controller.state.placement(self.hand_frame_id).copy()))
             self.hand = PoseTask(
                 "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
-                robot.nv, h.use_Le_dot, h.fade_s, self.dt, h.max_error_m, h.max_error_rad,
+                robot.nv, h.use_Le_dot, h.fade_s, self.dt, h.max_pull_m_s2, h.max_pull_rad_s2,
             )
             self.controller.tasks.append(self.hand)
         self._build_visibility()

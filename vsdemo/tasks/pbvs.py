@@ -10,12 +10,13 @@ spatial drift in the LOCAL frame. The goal is treated as fixed between ticks.
 With a modelling error (paper IV-B), Jp and J̇p q̇ come from the controller's (wrong) model, while
 e and Le come from the visual measurement: the closed loop on e still converges.
 
-Saturated spring (an addition to eq. 12, which is linear): the stiffness term pulls with the error
-scaled down to at most ``max_error_m`` in translation and ``max_error_rad`` in rotation. A goal
-dragged 1 m away in the UI asked ~10 m/s² of the hand; the QP met it by flinging the untasked arm
-(9 rad/s, momentum) into its joint-limit damper, the QP became infeasible and the robot fell. With
-the pull bounded, the hand approaches a far goal at about kp·max_error/b (the damping term is
-unchanged), and errors below the bounds (the scenarios' goal moves) see eq. 12 exactly.
+Saturated spring (an addition to eq. 12, which is linear): the stiffness term k·e is scaled down
+to at most ``max_pull_m_s2`` in translation and ``max_pull_rad_s2`` in rotation. A goal dragged
+1 m away in the UI asked ~10 m/s² of the hand; the QP met it by flinging the untasked arm (9
+rad/s, momentum) into its joint-limit damper, the QP became infeasible and the robot fell (also
+with the error itself capped at 0.2 m, once the UI's k was 50). With the pull bounded, the hand
+approaches a far goal at about max_pull/b whatever k (the damping term is unchanged), and pulls
+below the bounds (the scenarios' goal moves) see eq. 12 exactly.
 """
 
 from __future__ import annotations
@@ -32,11 +33,11 @@ from .visual import VisualTask
 class PoseTask(VisualTask):
     def __init__(self, name: str, frame_id: int, kp: float, kd: float, weight: float, cols: slice,
                  nv: int, use_Le_dot: bool, fade_s: float, dt: float,
-                 max_error_m: float = np.inf, max_error_rad: float = np.inf):
+                 max_pull_m_s2: float = np.inf, max_pull_rad_s2: float = np.inf):
         super().__init__(name, weight, cols, 6, nv, fade_s, dt)
         self.frame_id = frame_id
         self.kp, self.kd = kp, kd
-        self.max_error_m, self.max_error_rad = max_error_m, max_error_rad
+        self.max_pull = (max_pull_m_s2, max_pull_rad_s2)
         self.use_Le_dot = use_Le_dot
         self.T_d_p: pin.SE3 | None = None
 
@@ -64,14 +65,14 @@ class PoseTask(VisualTask):
         drift = Le @ state.spatial_drift(self.frame_id, LOCAL)
         if self.use_Le_dot:
             drift = drift + pose_interaction_matrix_rate(R_d_p, e[3:], v_p, theta_u_dot=e_dot[3:]) @ v_p
-        acc = tracking_acceleration(self.kp, self.kd, 0.0, self.saturated(e), 0.0, e_dot)
+        acc = self.pull(e) + tracking_acceleration(0.0, self.kd, 0.0, e, 0.0, e_dot)  # spring + damper
         return Le @ Jp, acc - drift
 
-    def saturated(self, e: np.ndarray) -> np.ndarray:
-        """e with its translation and rotation parts scaled down to the saturation bounds."""
-        out = e.copy()
-        for part, bound in ((slice(0, 3), self.max_error_m), (slice(3, 6), self.max_error_rad)):
-            norm = float(np.linalg.norm(e[part]))
+    def pull(self, e: np.ndarray) -> np.ndarray:
+        """Eq. 12's spring −kp·e, its translation and rotation parts each capped in size."""
+        out = -self.kp * e
+        for part, bound in zip((slice(0, 3), slice(3, 6)), self.max_pull):
+            norm = float(np.linalg.norm(out[part]))
             if norm > bound:
                 out[part] *= bound / norm
         return out

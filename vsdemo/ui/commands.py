@@ -14,20 +14,23 @@ TARGET_BOX_M = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 2.5))  # targets and hand goals 
 PUSH_MAX_N = 300.0
 PUSH_DURATION_S = 0.2
 # Gains the UI may set: (k range, damping ratio range, weight range). A random user of the UI
-# (benchmarks/ui_monkey.py) felled the robot with gains in wider ranges, each from a (re)start in
-# torque mode (4 s, 160x120 camera), through the first contact's jolt:
-# - damping ratio below 0.5: the hand undamped (k 20-200, ζ 0) drove a leg joint to 39-100 rad/s,
-#   the QP went infeasible, the robot fell at k 50 and 200; at ζ 0.5, 9.4 rad/s at worst, no QP
-#   failure (hand k 50, weight 300 or 3000; CoM and base orientation k up to 200, weight 3000);
+# (benchmarks/ui_monkey.py) felled the robot with gains in wider ranges (4-7 s runs from a
+# (re)start, 160x120 camera; joint speeds at worst):
+# - damping ratio below 0.5: the hand undamped (k 20-200, ζ 0) drove a leg joint to 39-100 rad/s
+#   through the first contact's jolt, the QP went infeasible, the robot fell at k 50 and 200; at
+#   ζ 0.5, no QP failure (CoM and base orientation k up to 200, weight 3000; the gaze the same);
 # - the posture's weight above 10: at 200 a leg joint went to 37-44 rad/s and the QP infeasible
 #   (stand, self_collision), 600 felled the standing robot, 100 did with no damping (k or ζ 0);
 #   at 10 nothing moved faster than the jolt itself (2.8 rad/s), whatever its k and ζ. It stays
 #   far below the CoM's 1000 (the pseudo-hierarchy of eq. 33 the balance relies on);
-# - the hand's stiffness above 50: at 154 (ζ 1) a QP failure, 18.5 rad/s.
+# - the visual tasks' weight above 300 (the base orientation's): the hand at weight 3000 (k 50,
+#   ζ 0.5) reaching for a goal behind the robot swung the other arm to 9 rad/s and fell it; at
+#   1000, 9.4 rad/s; at 300, 1.8-5.9 rad/s for goals behind, above and at the floor;
+# - the hand's stiffness above 50: at 154 (ζ 1, weight 3000) a QP failure, 18.5 rad/s.
 GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.5, 3.0), "w": (0.0, 3000.0)}
 GAIN_TASKS = ("gaze", "hand", "com", "base_orientation", "posture")
 MAX_STIFFNESS = {"hand": 50.0}
-MAX_WEIGHT = {"posture": 10.0}
+MAX_WEIGHT = {"gaze": 300.0, "hand": 300.0, "posture": 10.0}
 
 # What the UI switches on and off. Tasks and constraints switch live; the modelling error
 # (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
