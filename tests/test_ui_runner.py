@@ -105,6 +105,9 @@ def test_gains_are_clamped_into_their_ranges(occlusion_runner):
     r.commands.set(("gains", "posture"), (10.0, 1.0, 3000.0))  # the posture stays below the CoM
     step(r, 1)
     assert r.gains()["posture"] == (10.0, 1.0, 10.0)
+    r.commands.set(("gains", "com"), (0.0, 1.0, 0.0))  # the balance is not dismantled from the UI
+    step(r, 1)
+    assert r.gains()["com"] == (10.0, 1.0, 300.0)
 
 
 def test_model_error_toggle_rebuilds_the_model(tmp_path):

@@ -26,11 +26,24 @@ PUSH_DURATION_S = 0.2
 # - the visual tasks' weight above 300 (the base orientation's): the hand at weight 3000 (k 50,
 #   ζ 0.5) reaching for a goal behind the robot swung the other arm to 9 rad/s and fell it; at
 #   1000, 9.4 rad/s; at 300, 1.8-5.9 rad/s for goals behind, above and at the floor;
-# - the hand's stiffness above 50: at 154 (ζ 1, weight 3000) a QP failure, 18.5 rad/s.
+# - the hand's stiffness above 50: at 154 (ζ 1, weight 3000) a QP failure, 18.5 rad/s;
+# - the balance tasks weakened: base orientation and posture weights 0 (no push), the posture's
+#   weight 0 or the CoM's stiffness 0 (k 0 is no damping either) with a 90-100 N push. The UI
+#   keeps them where standing survived 0.2 s pushes of 100 N forward, backward and sideways (the
+#   defaults do): CoM k ≥ 10 and weight ≥ 300, base orientation k ≥ 20 and weight ≥ 300 (k 10,
+#   or k 5 and weight 100, fell forward and backward), posture k ≥ 1 and weight ≥ 0.1; all at
+#   ζ 0.5 and together. Weaker balance is for a config (--set), not a slider;
+# - the CoM's stiffness above 50: at 200 (ζ 3, weight 1308) the hand scenario (position mode)
+#   fell reaching for four goals in turn; at 100 and 50 it did not (50 also at ζ 1, weight 3000).
 GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.5, 3.0), "w": (0.0, 3000.0)}
 GAIN_TASKS = ("gaze", "hand", "com", "base_orientation", "posture")
-MAX_STIFFNESS = {"hand": 50.0}
-MAX_WEIGHT = {"gaze": 300.0, "hand": 300.0, "posture": 10.0}
+TASK_GAIN_RANGES = {  # where a task's range differs from GAIN_RANGES
+    "gaze": {"w": (0.0, 300.0)},
+    "hand": {"k": (0.0, 50.0), "w": (0.0, 300.0)},
+    "com": {"k": (10.0, 50.0), "w": (300.0, 3000.0)},
+    "base_orientation": {"k": (20.0, 200.0), "w": (300.0, 3000.0)},
+    "posture": {"k": (1.0, 200.0), "w": (0.1, 10.0)},
+}
 
 # What the UI switches on and off. Tasks and constraints switch live; the modelling error
 # (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
@@ -39,8 +52,8 @@ TOGGLES = ("gaze", "hand", "fov", "occlusion", "self_collision", "use_Le_dot", "
 
 def gain_ranges(task: str) -> tuple[tuple[float, float], ...]:
     """(k, damping ratio, weight) ranges of ``task``'s gains in the UI."""
-    (k_lo, k_hi), zeta, (w_lo, w_hi) = GAIN_RANGES.values()
-    return (k_lo, MAX_STIFFNESS.get(task, k_hi)), zeta, (w_lo, MAX_WEIGHT.get(task, w_hi))
+    own = TASK_GAIN_RANGES.get(task, {})
+    return tuple(own.get(name, default) for name, default in GAIN_RANGES.items())
 
 
 class Commands:

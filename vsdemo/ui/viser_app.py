@@ -507,7 +507,9 @@ class App:
         k, zeta, w = self._gains[task]
         self._suppress_gain_events = True
         try:
-            (_, self.k_slider.max), _, (_, self.w_slider.max) = gain_ranges(task)
+            for slider, (lo, hi) in zip((self.k_slider, self.zeta_slider, self.w_slider), gain_ranges(task)):
+                slider.min, slider.max = lo, hi
+            self.w_slider.step = 0.1 if self.w_slider.max <= 10.0 else 1.0  # the posture's 0.1-10
             self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w
         finally:
             self._suppress_gain_events = False
