@@ -1,7 +1,7 @@
 """A random user of the web UI, without a browser: does anything the UI lets a user do make the
 robot fall, the QP fail or the loop raise? (A script, not a pytest test: a search, minutes long.)
 
-    python benchmarks/ui_monkey.py [--scenarios gaze_occlusion,hand_pbvs_model_error] [--seeds 1,2]
+    python benchmarks/ui_monkey.py [--scenarios stand,gaze_occlusion,...] [--seeds 1,2]
                                    [--sim-seconds 90] [--max-push-N 100]
 
 The UI's loop side (vsdemo.ui.runner.RealTimeRunner) is stepped by hand, tick by tick as its
@@ -40,9 +40,10 @@ PUSH_DIRECTIONS = ((0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0))  # the UI's lef
 def random_action(rng: np.random.Generator, runner: RealTimeRunner, max_push_N: float) -> tuple[str, str, object]:
     """One (kind, key, value) the browser could send now: "set" a setting or send an "event"."""
     box = np.array(TARGET_BOX_M)
-    toggles = [name for name, state in runner.toggles().items() if state is not None]
+    available = runner.toggles()
+    toggles = [name for name, state in available.items() if state is not None]
     choices = ["target", "gains", "toggle", "push", "play_script", "target_home", "reset"]
-    if runner.toggles()["hand"] is not None:
+    if available["hand"] is not None:
         choices += ["hand_goal", "hand_goal"]  # the gizmo is what a user of those scenarios drags
     choice = choices[rng.integers(len(choices))]
     if choice == "target":
@@ -87,8 +88,8 @@ def monkey_run(scenario: str, seed: int, sim_seconds: float, max_push_N: float, 
             runner.tick()
         except Exception:
             found["exceptions"].append(f"t={t_sim:.2f} after {actions[-3:]}:\n{traceback.format_exc()}")
-            runner.build()
-            failures_before = 0
+            if runner.build():  # (if it fails, the old loop and its count go on)
+                failures_before = 0
         stats = runner.loop.controller.stats
         found["qp_failures"] += stats.qp_failures - failures_before
         failures_before = stats.qp_failures

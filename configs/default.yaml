@@ -96,7 +96,7 @@ hand:                      # PBVS pose task (eq. 14, features eq. 20-22 + theta-
   weight: 100.0            # same level as the gaze (eq. 33: CoM > visual tasks > posture)
   max_pull_m_s2: 2.0       # the spring of eq. 12 pulls with at most these (kp·e capped), so a far
   max_pull_rad_s2: 5.0     # goal is approached at ~2/b = 0.3 m/s (uncapped, a goal 1 m off flung the
-                           # free arm to 9 rad/s and the robot fell); the scenarios' pulls stay below
+                           # free arm to 9 rad/s and the robot fell); hand_pbvs_model_error's stay below
   use_Le_dot: true
   fade_s: 0.2
   pose_source: vision      # vision: marker dots + cv2.solvePnP (closed loop) | model: forward

@@ -272,9 +272,9 @@ def test_recording_with_the_gaze_unticked_records_a_run_without_it(tmp_path):
 
 
 def test_reset_with_the_hand_unticked_rebuilds_without_the_gaze_on_it(tmp_path):
-    """hand_pbvs_model_error's gaze centres the hand's marker: with the hand unticked, Reset (and
-    Record, the model error) rebuild without either (the config refused a gaze with nothing to
-    look at, so the running scenario stayed: a fallen robot could not be reset)."""
+    """hand_pbvs_model_error's gaze centres the hand's marker: with the hand unticked, Reset (the
+    same rebuild as Record's and the model error's) rebuilds without either (the config refused a
+    gaze with nothing to look at, so the running scenario stayed: a fallen robot could not be reset)."""
     r = make_runner("hand_pbvs_model_error", tmp_path)
     try:
         step(r, 3)

@@ -112,3 +112,22 @@ def test_the_shadows_box_switches_the_browsers_shadow_maps(app, monkeypatch):
     app.show_shadows.value = SHADOWS
     app._update_scene(s)
     assert sent == [{"cast_shadow": not SHADOWS}, {"cast_shadow": SHADOWS}]
+
+
+def test_the_gain_sliders_take_the_chosen_tasks_range(app):
+    """Each task's sliders span its own range (vsdemo.ui.commands.gain_ranges): the posture's
+    weight in tenths from 0.1 to 10, the CoM's from 300 up, the hand's stiffness to 50."""
+    app, _ = app
+    app._gains.update({"posture": (10.0, 1.0, 0.1), "com": (20.0, 1.0, 1000.0), "hand": (10.0, 1.0, 100.0)})
+    app.gain_task.value = "posture"
+    app._show_gains()
+    w = app.w_slider
+    assert (w.min, w.max, w.step, w.precision, w.value) == (0.1, 10.0, 0.1, 1, 0.1)
+    app.gain_task.value = "com"  # its weight range lies above the posture's: max moves first
+    app._show_gains()
+    assert (w.min, w.max, w.step, w.precision, w.value) == (300.0, 3000.0, 1.0, 0, 1000.0)
+    assert (app.k_slider.min, app.k_slider.max) == (10.0, 50.0)
+    app.gain_task.value = "hand"
+    app._show_gains()
+    assert (app.k_slider.min, app.k_slider.max, w.min, w.max) == (0.0, 50.0, 0.0, 300.0)
+    assert app.zeta_slider.min == 0.5

@@ -121,9 +121,11 @@ def test_a_point_predicted_out_to_infinity_stays_unknown_without_raising():
     task.set_feature(PointEstimate(p.x, p.y, p.Z, visible=True))
     assert not task.has_feature()
     # a measurement that is not finite is no sighting (its point was then predicted: it raised)
-    p.correct(TargetMeasurement(detected=True, x=math.inf, y=0.0, Z_m=1.0), t=1.0)
-    assert not p.visible
-    p.predict(twist, 0.005)
+    seen = PointEstimate(0.1, 0.1, 1.0)
+    seen.correct(TargetMeasurement(detected=True, x=math.inf, y=0.0, Z_m=1.0), t=1.0)
+    assert not seen.visible and seen.x == 0.1
+    seen.predict(twist, 0.005)
+    assert np.isfinite([seen.x, seen.y, seen.Z]).all()
 
 
 def pose_error(robot, q, T_world_goal, frame_id):

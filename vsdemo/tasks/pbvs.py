@@ -16,7 +16,8 @@ to at most ``max_pull_m_s2`` in translation and ``max_pull_rad_s2`` in rotation.
 rad/s, momentum) into its joint-limit damper, the QP became infeasible and the robot fell (also
 with the error itself capped at 0.2 m, once the UI's k was 50). With the pull bounded, the hand
 approaches a far goal at about max_pull/b whatever k (the damping term is unchanged), and pulls
-below the bounds (the scenarios' goal moves) see eq. 12 exactly.
+below the bounds see eq. 12 exactly (hand_pbvs_model_error's goal moves; self_collision's two goals,
+1.3 rad and 0.2 m off, are approached at the capped pull).
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ import pinocchio as pin
 
 from ..features import pose_interaction_matrix, pose_interaction_matrix_rate, theta_u
 from ..state import LOCAL, RobotState
-from .base import tracking_acceleration
 from .visual import VisualTask
 
 
@@ -65,7 +65,7 @@ class PoseTask(VisualTask):
         drift = Le @ state.spatial_drift(self.frame_id, LOCAL)
         if self.use_Le_dot:
             drift = drift + pose_interaction_matrix_rate(R_d_p, e[3:], v_p, theta_u_dot=e_dot[3:]) @ v_p
-        acc = self.pull(e) + tracking_acceleration(0.0, self.kd, 0.0, e, 0.0, e_dot)  # spring + damper
+        acc = self.pull(e) - self.kd * e_dot  # eq. 12: spring (capped) + damper
         return Le @ Jp, acc - drift
 
     def pull(self, e: np.ndarray) -> np.ndarray:

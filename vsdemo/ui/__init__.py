@@ -38,7 +38,7 @@ Threads and processes:
   every value a client sends is range-checked here before it reaches the loop.
 """
 
-from .commands import GAIN_RANGES, GAIN_TASKS, TOGGLES
+from .commands import GAIN_TASKS, TOGGLES, gain_ranges
 from .server import port_available, run_ui
 
-__all__ = ["GAIN_RANGES", "GAIN_TASKS", "TOGGLES", "port_available", "run_ui"]
+__all__ = ["GAIN_TASKS", "TOGGLES", "gain_ranges", "port_available", "run_ui"]

@@ -13,12 +13,14 @@ import pinocchio as pin
 TARGET_BOX_M = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 2.5))  # targets and hand goals are clamped into this box
 PUSH_MAX_N = 300.0
 PUSH_DURATION_S = 0.2
-# Gains the UI may set: (k range, damping ratio range, weight range). A random user of the UI
+# The gains the UI may set: (k, damping ratio, weight) ranges, per task where TASK_GAIN_RANGES
+# says so (gain_ranges). A random user of the UI
 # (benchmarks/ui_monkey.py) felled the robot with gains in wider ranges (4-7 s runs from a
 # (re)start, 160x120 camera; joint speeds at worst):
 # - damping ratio below 0.5: the hand undamped (k 20-200, ζ 0) drove a leg joint to 39-100 rad/s
 #   through the first contact's jolt, the QP went infeasible, the robot fell at k 50 and 200; at
-#   ζ 0.5, no QP failure (CoM and base orientation k up to 200, weight 3000; the gaze the same);
+#   ζ 0.5, no QP failure (and in gaze_occlusion: CoM and base orientation k up to 200, weight 3000,
+#   the gaze the same);
 # - the posture's weight above 10: at 200 a leg joint went to 37-44 rad/s and the QP infeasible
 #   (stand, self_collision), 600 felled the standing robot, 100 did with no damping (k or ζ 0);
 #   at 10 nothing moved faster than the jolt itself (2.8 rad/s), whatever its k and ζ. It stays

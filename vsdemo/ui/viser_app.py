@@ -16,7 +16,7 @@ from collections import deque
 import numpy as np
 
 from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
-from .commands import GAIN_RANGES, GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target, gain_ranges
+from .commands import GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target, gain_ranges
 from .panel import camera_panel_image, placeholder_image
 from .runner import config_toggles
 from .snapshot import Snapshot
@@ -356,7 +356,7 @@ class App:
             self._show_toggles(config_toggles(cfg))
             self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
             self.gain_task.on_update(lambda _: self._show_gains())
-            (klo, khi), (zlo, zhi), (wlo, whi) = GAIN_RANGES.values()
+            (klo, khi), (zlo, zhi), (wlo, whi) = gain_ranges("gaze")  # the first shown; per task: _show_gains
             self.k_slider = gui.add_slider("Stiffness k [1/s²]", min=klo, max=khi, step=0.5, initial_value=20.0)
             self.zeta_slider = gui.add_slider("Damping ratio ζ", min=zlo, max=zhi, step=0.05, initial_value=1.0)
             self.w_slider = gui.add_slider("Weight w", min=wlo, max=whi, step=1.0, initial_value=100.0)
@@ -508,8 +508,12 @@ class App:
         self._suppress_gain_events = True
         try:
             for slider, (lo, hi) in zip((self.k_slider, self.zeta_slider, self.w_slider), gain_ranges(task)):
-                slider.min, slider.max = lo, hi
-            self.w_slider.step = 0.1 if self.w_slider.max <= 10.0 else 1.0  # the posture's 0.1-10
+                if lo > slider.max:  # keep min <= max in every message the browsers get
+                    slider.max, slider.min = hi, lo
+                else:
+                    slider.min, slider.max = lo, hi
+            fine = self.w_slider.max <= 10.0  # the posture's 0.1-10: tenths (viser rounds to precision)
+            self.w_slider.step, self.w_slider.precision = (0.1, 1) if fine else (1.0, 0)
             self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w
         finally:
             self._suppress_gain_events = False
