@@ -308,6 +308,11 @@ def test_the_hand_goal_is_a_toggle_without_a_camera_when_the_pose_comes_from_the
         assert r.toggles()["model_error"] is None
     finally:
         r.loop.close()
+    r = make_runner("self_collision", tmp_path, "model_error.enabled=true")  # ... unless a config has it on
+    try:
+        assert r.toggles()["model_error"] is True
+    finally:
+        r.loop.close()
 
 
 def test_convergence_watch_says_not_converging_after_an_unreachable_move():

@@ -60,7 +60,9 @@ def available_toggles(cfg: RunConfig) -> dict[str, bool]:
     return {"gaze": gaze, "hand": hand, "fov": camera and (cfg.target.enabled or cfg.landmark.enabled),
             "occlusion": camera and cfg.wall.enabled, "self_collision": True,
             # position mode, as the paper's: with torques the offset corrupts the gravity compensation
-            "use_Le_dot": gaze or hand, "model_error": hand and cfg.sim.command == "position"}
+            # (a config that has it on anyway can turn it off)
+            "use_Le_dot": gaze or hand,
+            "model_error": hand and (cfg.sim.command == "position" or cfg.model_error.enabled)}
 
 
 def gaze_needs_hand(cfg: RunConfig) -> bool:
