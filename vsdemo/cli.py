@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .config import ConfigError, available_scenarios, load_robot_config, load_run_config
-from .record import OutputDirError, prepare_output_dir
+from .record import OutputDirError, prepare_output_dir, refuse_non_folder
 
 EXIT_USAGE = 2
 UI_DEFAULT_SCENARIO = "gaze_occlusion"  # the richest scenario: gaze, wall, occlusion avoidance
@@ -139,8 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
                   f"RTF {summary['realtime_factor']:.2f}, {verdict(summary)}")
             return 0 if summary["complete"] else 1
-        if args.runs.exists() and not args.runs.is_dir():  # else the Record button would fail
-            raise OutputDirError(f"--runs {args.runs}: exists and is not a folder")
+        refuse_non_folder(args.runs, "--runs")  # else the Record button would fail
         from .ui import run_ui
 
         return run_ui(cfg, args.host, args.port, runs_dir=args.runs)

@@ -52,13 +52,18 @@ OUTPUT_FILES = ("config.yaml", "summary.json", "balance.png", "fig2_image_error.
                 "visibility.png", "camera_frame.png", "camera.mp4", "external.mp4", "preview.gif")
 
 
+def refuse_non_folder(path: Path, option: str) -> None:
+    """OutputDirError if ``path`` (from command-line ``option``) exists and is not a folder."""
+    if path.exists() and not path.is_dir():
+        raise OutputDirError(f"{option} {path}: exists and is not a folder")
+
+
 def prepare_output_dir(path: Path, overwrite: bool = False, option: str = "--out") -> Path:
     """Create ``path``; refuse an existing non-empty folder unless ``overwrite``, which removes a
     previous run's outputs (OUTPUT_FILES and log/chunk_*.npz), never anything else. ``option``:
     the command-line option the path came from, for the messages."""
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise OutputDirError(f"{option} {path}: exists and is not a folder")
+    refuse_non_folder(path, option)
     if path.is_dir() and any(path.iterdir()):
         if not overwrite:
             raise OutputDirError(f"{option} {path}: folder is not empty (choose a new one, or pass --overwrite)")

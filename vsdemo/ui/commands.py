@@ -16,7 +16,8 @@ PUSH_DURATION_S = 0.2
 # The gains the UI may set: (k, damping ratio, weight) ranges, per task where TASK_GAIN_RANGES
 # says so (gain_ranges). A random user of the UI
 # (benchmarks/ui_monkey.py) felled the robot with gains in wider ranges (4-7 s runs from a
-# (re)start, 160x120 camera; joint speeds at worst):
+# (re)start, 160x120 camera; joint speeds at worst; the undamped and the stiff hand measured
+# while the hand's error, not its pull, was capped):
 # - damping ratio below 0.5: the hand undamped (k 20-200, ζ 0) drove a leg joint to 39-100 rad/s
 #   through the first contact's jolt, the QP went infeasible, the robot fell at k 50 and 200; at
 #   ζ 0.5, no QP failure (and in gaze_occlusion: CoM and base orientation k up to 200, weight 3000,
