@@ -104,7 +104,7 @@ hand:                      # PBVS pose task (eq. 14, features eq. 20-22 + theta-
   goals: []                # [{t_s, position_m: [x, y, z], rpy_rad: [r, p, y]}]: goal frame moves
   converged_below_m: 0.01  # position error counted as converged (metrics)
   converged_below_rad: 0.03  # orientation error counted as converged (metrics)
-  gaze_on_hand: true       # if gaze.enabled, it centres the hand marker instead of the target
+  gaze_on_hand: true       # if gaze.enabled, it centres the wrist (the hand frame's origin, eye-to-hand), not the target
 
 model_error:               # paper IV-B: a joint offset in the controller's model only
   enabled: false

@@ -48,6 +48,16 @@ BAD_INPUTS = [
     (["--headless", "--config", "{tmp}", "--out", "{tmp}/o"], "is a folder, not a config file"),
     (["--out", "{tmp}/o", "--video"], "--out, --video: for recorded runs only, add --headless"),
     (["--scenario", "gaze", "--duration", "3", "--port", "0"], "--duration: for recorded runs only, add --headless"),
+    (["--headless", "--scenario", "gaze", "--set", "gaze.desired_px=[1e9, 0]", "--out", "{tmp}/o"],
+     "gaze.desired_px: must be inside the 320x240 image"),
+    (["--headless", "--scenario", "fov", "--set", "fov.interactive_px=200", "--out", "{tmp}/o"],
+     "fov.interactive_px: must be < half the 320x240 image's smaller side (120)"),
+    (["--headless", "--scenario", "gaze_occlusion", "--set", "wall.half_extents_m=[-0.1, 1, 1]", "--out", "{tmp}/o"],
+     "wall.half_extents_m: must all be > 0"),
+    (["--headless", "--scenario", "hand_pbvs_model_error", "--set",
+      "hand.goals=[{t_s: 4, position_m: [0.4, -0.2, 1], rpy_rad: [0, 0, 0]}, "
+      "{t_s: 0, position_m: [0.4, -0.2, 1], rpy_rad: [0, 0, 0]}]", "--out", "{tmp}/o"],
+     "hand.goals[1].t_s: goals must be in time order, got 0.0 after 4.0"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]
@@ -65,11 +75,13 @@ def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
     assert not (tmp_path / "o").exists()  # nothing written on bad input
 
 
-def test_bad_yaml_file_is_one_line(tmp_path):
+@pytest.mark.parametrize("content,message", [(b"controller: [unclosed\n", "not valid YAML"),
+                                             (b"\xff\xfe\x00binary", "cannot read it as a text file")])
+def test_bad_config_file_is_one_line(tmp_path, content, message):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("controller: [unclosed\n")
+    bad.write_bytes(content)
     r = run_app("--headless", "--config", str(bad), "--out", str(tmp_path / "o"))
-    assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
 
 
 def test_non_empty_out_dir_is_never_overwritten(tmp_path):

@@ -69,6 +69,37 @@ def test_ibvs_acceleration_model_matches_finite_differences(robot, sample, use_L
         assert gap > 1e-2, gap  # the L̇e term matters at these speeds: the check has teeth
 
 
+def hand_image_point(robot, q, frame_id):
+    """The image point of a robot frame's origin (eye-to-hand) at q, from the model."""
+    s = RobotState(robot)
+    s.update(q, np.zeros(robot.nv))
+    X, Y, Z = s.placement(robot.camera_frame_id).actInv(s.placement(frame_id).translation)
+    return np.array([X / Z, Y / Z]), Z
+
+
+@pytest.mark.parametrize("on_the_robot", [True, False])
+def test_ibvs_of_a_point_on_the_hand_matches_finite_differences(robot, sample, on_the_robot):
+    """Eye-to-hand (the gaze on the hand): Je q̈ + drift = ë of the hand's image point, the arm
+    moving it too; modelled as a point static in the world, the same task misses that."""
+    q, v, a, state, _ = sample
+    hand = robot.hand_frame_ids["right_hand"]
+    (x, y), Z = hand_image_point(robot, q, hand)
+    assert Z > 0.1
+    task = ImagePointTask("gaze", robot.camera_frame_id, 0.0, 0.0, 1.0, slice(0, robot.nv), robot.nv,
+                          (0.0, 0.0), True, 0.0, 0.005, point_frame_id=hand if on_the_robot else None)
+    task.set_feature(PointEstimate(x, y, Z, visible=True))
+    Je, r = task.terms(state)  # kp = kd = 0: r = −drift
+    e = [hand_image_point(robot, moved(robot, q, v, a, t), hand)[0] for t in (-H2, 0.0, H2)]
+    fd_rate = (e[2] - e[0]) / (2 * H2)
+    fd_acc = (e[2] - 2 * e[1] + e[0]) / H2**2
+    gap_rate, gap_acc = np.max(np.abs(Je @ v - fd_rate)), np.max(np.abs(Je @ a - r - fd_acc))
+    if on_the_robot:
+        assert gap_rate < 1e-6 * max(1.0, np.abs(fd_rate).max()), gap_rate
+        assert gap_acc < 1e-4 * max(1.0, np.abs(fd_acc).max()), gap_acc
+    else:
+        assert gap_rate > 1e-2 and gap_acc > 1e-1, (gap_rate, gap_acc)  # the check has teeth
+
+
 def test_ibvs_objective_is_eq14(robot, sample):
     """H, g of the gaze objective alone equal eq. 14 written out from Le, L̇e, Jp, J̇p q̇."""
     q, v, a, state, pw = sample

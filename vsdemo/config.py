@@ -226,7 +226,7 @@ class HandConfig:
     goals: list[PoseMoveConfig]             # the goal frame d, moved at each t_s
     converged_below_m: float = positive()
     converged_below_rad: float = positive()
-    gaze_on_hand: bool                      # the gaze task (if enabled) centres the hand marker
+    gaze_on_hand: bool                      # the gaze task (if enabled) centres the wrist (eye-to-hand)
 
     @property
     def kd(self) -> float:
@@ -316,7 +316,9 @@ def read_yaml(path: Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"{path}: no such config file")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read it as a text file ({type(exc).__name__})") from None
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         where = f" (line {line + 1})" if line is not None else ""
@@ -477,14 +479,28 @@ def _check_relations(cfg: RunConfig) -> None:
         raise ConfigError("hand.pose_source: vision needs camera.enabled")
     if cfg.hand.enabled and not cfg.hand.goals:
         raise ConfigError("hand.goals: needs at least one goal when hand.enabled")
+    for i in range(1, len(cfg.hand.goals)):  # the goal in force is the last one whose t_s has passed
+        if cfg.hand.goals[i].t_s < cfg.hand.goals[i - 1].t_s:
+            raise ConfigError(f"hand.goals[{i}].t_s: goals must be in time order, got {cfg.hand.goals[i].t_s} "
+                              f"after {cfg.hand.goals[i - 1].t_s}")
+    width, height = cfg.camera.width_px, cfg.camera.height_px
+    if cfg.gaze.desired_px is not None:
+        u, v = cfg.gaze.desired_px
+        if not (0 <= u <= width and 0 <= v <= height):
+            raise ConfigError(f"gaze.desired_px: must be inside the {width}x{height} image, got [{u}, {v}]")
     for name in ("fov", "occlusion"):
         b = getattr(cfg, name)
         if b.interactive_px <= b.safety_px:
             raise ConfigError(f"{name}.interactive_px: must be > safety_px ({b.safety_px}), got {b.interactive_px}")
+        if b.enabled and b.interactive_px >= min(width, height) / 2:  # else two opposite edges' zones overlap
+            raise ConfigError(f"{name}.interactive_px: must be < half the {width}x{height} image's smaller side "
+                              f"({min(width, height) / 2:g}), got {b.interactive_px}")
         if b.enabled and not cfg.camera.enabled:
             raise ConfigError(f"{name}.enabled: needs camera.enabled")
     if cfg.occlusion.enabled and not cfg.wall.enabled:
         raise ConfigError("occlusion.enabled: needs wall.enabled (the occluder)")
+    if cfg.wall.enabled and min(cfg.wall.half_extents_m) <= 0:
+        raise ConfigError(f"wall.half_extents_m: must all be > 0, got {list(cfg.wall.half_extents_m)}")
     sc = cfg.controller.self_collision
     if sc.safety_distance_m >= sc.interactive_distance_m:
         raise ConfigError(

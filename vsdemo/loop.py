@@ -220,9 +220,11 @@ class ClosedLoop:
             g = cfg.gaze
             u, v = g.desired_px if g.desired_px is not None else (self.camera.cx, self.camera.cy)
             desired = tuple(float(c) for c in self.camera.pixel_to_normalized(u, v))
+            on_hand = self.hand is not None and cfg.hand.gaze_on_hand  # eye-to-hand: the point moves with the arm
             self.gaze = ImagePointTask(
                 "gaze", robot.camera_frame_id, g.kp, g.kd, g.weight, self.controller.qdd_cols,
                 robot.nv, desired, g.use_Le_dot, g.fade_s, self.dt,
+                point_frame_id=self.hand_frame_id if on_hand else None,
             )
             self.controller.tasks.append(self.gaze)
 

@@ -8,9 +8,18 @@ e_des = 0 gives the least-squares term of eq. 14:
 
     ½ w ‖ Le Jp q̈ − ( −k e − b Le Jp q̇ − Le J̇p q̇ − L̇e Jp q̇ ) ‖²
 
-The target is assumed static between ticks (its motion is not known to the controller). The
-L̇e term can be switched off (``use_Le_dot``) to compare. When the feature is lost the task
-fades out over ``fade_s`` (its weight goes to 0) and fades back in when it is seen again.
+A target in the world is assumed static between ticks (its motion is not known to the
+controller). A point fixed on the robot (``point_frame_id``: eye-to-hand, the head camera on the
+hand, Sec. II-B "Jp changes accordingly") moves with the joints too: with u = ᶜR_w ṗ its world
+velocity in camera axes, it moves in the camera frame as a static point seen by a camera of twist
+[v − u; ω], so eq. 7-8 hold with the relative Jacobian and drift
+
+    Jp → Jp − [ᶜR_w J_point; 0],      J̇p q̇ → J̇p q̇ + [ω × u − ᶜR_w J̇_point q̇; 0]
+
+(J_point, J̇_point q̇: the point's world Jacobian and classical drift). The QP then knows that the
+arm moves the feature, instead of chasing it a tick late. The L̇e term can be switched off
+(``use_Le_dot``) to compare. When the feature is lost the task fades out over ``fade_s`` (its
+weight goes to 0) and fades back in when it is seen again.
 """
 
 from __future__ import annotations
@@ -21,16 +30,18 @@ import numpy as np
 
 from ..features import point_acceleration_terms
 from ..perception import PointEstimate
-from ..state import LOCAL, RobotState
+from ..state import LOCAL, WORLD_ALIGNED, RobotState
 from .base import tracking_acceleration
 from .visual import VisualTask
 
 
 class ImagePointTask(VisualTask):
     def __init__(self, name: str, camera_frame_id: int, kp: float, kd: float, weight: float, cols: slice,
-                 nv: int, desired_xy: tuple[float, float], use_Le_dot: bool, fade_s: float, dt: float):
+                 nv: int, desired_xy: tuple[float, float], use_Le_dot: bool, fade_s: float, dt: float,
+                 point_frame_id: int | None = None):
         super().__init__(name, weight, cols, 2, nv, fade_s, dt)
         self.camera_frame_id = camera_frame_id
+        self.point_frame_id = point_frame_id  # the point is this frame's origin; None: static in the world
         self.kp, self.kd = kp, kd
         self.desired_xy = np.asarray(desired_xy, dtype=float)
         self.use_Le_dot = use_Le_dot
@@ -52,9 +63,19 @@ class ImagePointTask(VisualTask):
 
     def terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         f = self.feature
-        Jp = state.jacobian(self.camera_frame_id, LOCAL)        # cached per tick (state.py)
-        v_camera = state.twist(self.camera_frame_id, LOCAL)     # = Jp q̇
-        Le, e_dot, drift = point_acceleration_terms(
-            f.x, f.y, f.Z, v_camera, state.spatial_drift(self.camera_frame_id, LOCAL), self.use_Le_dot)
+        cam = self.camera_frame_id
+        Jp = state.jacobian(cam, LOCAL)           # cached per tick (state.py)
+        v_camera = state.twist(cam, LOCAL)        # = Jp q̇
+        a_camera = state.spatial_drift(cam, LOCAL)
+        if self.point_frame_id is not None:       # the relative motion of the module docstring
+            R_camera_world = state.placement(cam).rotation.T
+            u = R_camera_world @ state.twist(self.point_frame_id, WORLD_ALIGNED)[:3]
+            Jp = Jp.copy()
+            Jp[:3] -= R_camera_world @ state.jacobian(self.point_frame_id, WORLD_ALIGNED)[:3]
+            v_camera = v_camera.copy()
+            v_camera[:3] -= u
+            a_camera = a_camera.copy()
+            a_camera[:3] += np.cross(v_camera[3:], u) - R_camera_world @ state.classical_drift(self.point_frame_id)[:3]
+        Le, e_dot, drift = point_acceleration_terms(f.x, f.y, f.Z, v_camera, a_camera, self.use_Le_dot)
         acc = tracking_acceleration(self.kp, self.kd, 0.0, self.error(), 0.0, e_dot)
         return Le @ Jp, acc - drift

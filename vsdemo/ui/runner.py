@@ -66,7 +66,7 @@ def available_toggles(cfg: RunConfig) -> dict[str, bool]:
 
 
 def gaze_needs_hand(cfg: RunConfig) -> bool:
-    """The gaze centres the hand's marker (no target): it cannot be built without the hand."""
+    """The gaze centres the wrist (no target): it cannot be built without the hand."""
     return cfg.hand.gaze_on_hand and not cfg.target.enabled
 
 
