@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 from vsdemo.config import load_run_config
+from vsdemo.constraints.base import RowConstraint
 from vsdemo.constraints.joint_limits import JointLimits
 from vsdemo.controller import TickTiming, TimingHistory, WholeBodyController
 from vsdemo.qp import INF, Bounds, Constraint, DaqpSolver, NoSolution, Objective, QPLayout, make_solver
@@ -161,6 +162,38 @@ def test_failed_solve_falls_back_and_is_counted(robot, monkeypatch):
     np.testing.assert_allclose(cmd.qdd[6:], -ctrl.cfg.fallback_damping * 0.1)
     np.testing.assert_allclose(cmd.forces_N, ok.forces_N)  # the last valid forces
     assert np.all(np.abs(cmd.tau_Nm) <= robot.tau_max)
+
+
+class ImpossibleRow(RowConstraint):
+    """−q̈_j ≤ −1e6 on one joint: far beyond what its velocity bound lets it do in one tick."""
+
+    name, rows = "impossible", 1
+
+    def __init__(self, ctrl, joint):
+        self.cols = ctrl.qdd_cols
+        A = np.zeros((1, ctrl.robot.nv))
+        A[0, 6 + joint] = -1.0
+        self._constraint = Constraint(self.name, A, np.array([-INF]), np.array([-1e6]), self.cols)
+
+    def constraint(self, state):
+        self._constraint.slack_cols = self.slack_cols  # set by add_constraint, as the image bounds do
+        return self._constraint
+
+
+def test_an_infeasible_hard_bound_gives_way_for_that_tick_and_is_counted(robot):
+    """A hard (visibility-like) row the QP cannot meet: its slack is released for the tick, the
+    command is a real solution (balance rows kept), and the tick is reported as relaxed."""
+    ctrl, q0 = make_controller(robot)
+    row = ImpossibleRow(ctrl, 0)
+    ctrl.add_constraint(row, slack_weight=1.0, hard=True)
+    slack = ctrl.slack_bounds[0].cols
+    cmd = ctrl.step(q0, np.zeros(robot.nv))
+    assert cmd.ok and cmd.relaxed and ctrl.stats.relaxed_ticks == 1 and ctrl.stats.qp_failures == 0
+    assert ctrl.last_x[slack][0] > 1e5 and np.all(ctrl.last_problem.ub[slack] == INF)  # the slack took it
+    assert ctrl.last_problem.violation(ctrl.last_x) < 1e-6  # the relaxed problem, balance rows included
+    row.enabled = False
+    cmd = ctrl.step(q0, np.zeros(robot.nv))  # held at 0 again the next tick
+    assert cmd.ok and not cmd.relaxed and ctrl.stats.relaxed_ticks == 1 and np.all(ctrl.last_problem.ub[slack] == 0.0)
 
 
 def test_kkt_residuals_certify_the_optimum_and_catch_a_wrong_one():

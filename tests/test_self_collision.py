@@ -24,7 +24,7 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from vsdemo.config import ConfigError
-from vsdemo.constraints.self_collision import SelfCollision, default_pairs
+from vsdemo.constraints.self_collision import SelfCollision
 from vsdemo.qp import INF
 from vsdemo.robot import load_robot
 from vsdemo.state import RobotState
@@ -47,9 +47,14 @@ def robot():
     return load_robot("jvrc1")
 
 
+def pairs_of(robot):
+    """The pairs the controller uses: the robot config's (configs/robots/jvrc1.yaml)."""
+    return [tuple(p) for p in robot.cfg.self_collision_pairs]
+
+
 @pytest.fixture(scope="module")
 def sc(robot):
-    return SelfCollision(robot, default_pairs(robot), slice(0, robot.nv), DT, D_S, D_I, XI)
+    return SelfCollision(robot, pairs_of(robot), slice(0, robot.nv), DT, D_S, D_I, XI)
 
 
 @pytest.fixture(scope="module")
@@ -97,8 +102,8 @@ def smooth_pairs(sc, state, model, q, v, d):
 # ----------------------------------------------------------------------------- set-up
 
 
-def test_default_pairs_and_geometry(robot, sc, state):
-    pairs = default_pairs(robot)
+def test_the_robot_configs_pairs_and_geometry(robot, sc, state):
+    pairs = pairs_of(robot)
     assert len(pairs) == sc.rows == 15 and sc.name == "self_collision"
     # One convex hull per body; every hull contains its body's collision-mesh vertices.
     geoms = {go.parentJoint: go.geometry for go in sc.geom_model.geometryObjects}

@@ -107,6 +107,13 @@ class PinholeCamera:
         """3x3 intrinsic matrix (OpenCV layout)."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
+    @property
+    def edges_px(self) -> tuple[float, float, float, float]:
+        """(u_min, v_min, u_max, v_max) [px]: the image's outer edges, half a pixel beyond the
+        centres of its border pixels (pixel centres at integers). The image bounds of eq. 28-31,
+        their metrics and their overlay all use these."""
+        return -0.5, -0.5, self.width - 0.5, self.height - 0.5
+
     # --- eq. 28 ---------------------------------------------------------------------------
     def pixel_to_normalized(self, u_px, v_px):
         """Eq. 28: (u, v) [px] -> (x, y) = ((u - cx)/fx, (v - cy)/fy). Scalars or arrays."""
@@ -139,20 +146,6 @@ class PinholeCamera:
         uv[:, 1] = self.fy * P[:, 1] / safe_Z + self.cy
         uv[~in_front] = np.nan
         return uv
-
-    def is_in_image(self, u_px, v_px, margin_px: float = 0.0):
-        """True where (u, v) lies inside the image, at least margin_px from its border.
-
-        The image covers u in [-0.5, width - 0.5] (pixel centres at integers).
-        """
-        u = np.asarray(u_px, dtype=float)
-        v = np.asarray(v_px, dtype=float)
-        return (
-            (u >= -0.5 + margin_px)
-            & (u <= self.width - 0.5 - margin_px)
-            & (v >= -0.5 + margin_px)
-            & (v <= self.height - 0.5 - margin_px)
-        )
 
     # --- OpenGL / PyBullet ----------------------------------------------------------------
     def opengl_projection_matrix(self, cy_shift_px: float = 0.0) -> list[float]:

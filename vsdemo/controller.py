@@ -54,6 +54,7 @@ class Command:
     forces_N: np.ndarray        # (3 * n_points,) world axes, point-major
     tau_Nm: np.ndarray          # (n_joints,)
     ok: bool                    # False: the fallback command after a failed solve
+    relaxed: bool = False       # the hard visibility bounds gave way this tick (see add_constraint)
 
 
 @dataclass
@@ -244,6 +245,7 @@ class WholeBodyController:
         """Build and solve the QP at the current model state; never raises on a failed solve."""
         problem = self.build_problem()
         t0 = time.perf_counter()
+        relaxed = False
         try:
             try:
                 x = self.solver.solve(problem).x
@@ -253,10 +255,11 @@ class WholeBodyController:
                 for b in self.slack_bounds:  # hard visibility bounds give way for this tick only
                     problem.ub[b.cols] = INF
                 x = self.solver.solve(problem).x
+                relaxed = True
                 self.stats.relaxed_ticks += 1
             self.last_x = x
             qdd, forces = x[self.qdd_cols], x[self.force_cols]
-            command = Command(qdd, forces, joint_torques(self.state, self.contacts, qdd, forces), True)
+            command = Command(qdd, forces, joint_torques(self.state, self.contacts, qdd, forces), True, relaxed)
         except NoSolution as exc:
             command = self._fallback(str(exc))
         self._timing.solve_s = time.perf_counter() - t0

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from .camera import PinholeCamera, points_in_camera
-from .overlay import draw_camera_overlay
+from .overlay import bound_rectangles, draw_camera_overlay
 from .video import Mp4Writer, write_gif
 
 EXTERNAL_FPS = 30.0
@@ -51,13 +51,7 @@ def camera_overlay(loop, rgb: np.ndarray, scale: int = 2) -> np.ndarray:
         c = getattr(loop, name)
         if c is None:
             continue
-        margins = (c.safety_px, c.interactive_px)
-        bounds = {
-            "image": (0, 0, cam.width, cam.height),
-            "safety": (margins[0], margins[0], cam.width - margins[0], cam.height - margins[0]),
-            "interactive": (margins[1], margins[1], cam.width - margins[1], cam.height - margins[1]),
-            "active": bool(c.active.any()),
-        }
+        bounds = bound_rectangles(cam, c.safety_px, c.interactive_px, bool(c.active.any()))
     if len(loop.wall_points_world):
         # The occluder's sampled points as the controller projects them (its own camera model).
         P = points_in_camera(loop.controller.state.placement(loop.robot.camera_frame_id), loop.wall_points_world)

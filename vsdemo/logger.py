@@ -21,6 +21,8 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
     com_true_m                  (3,) the simulator's CoM, world [m]
     forces_N                    (3·n_points,) contact forces [N], world, x y z per point
     qp.ok                       bool, the QP solved (False: the fallback command was used)
+    qp.relaxed                  bool, the hard visibility bounds gave way this tick (infeasible
+                                with them: solved again with their slacks free)
     qp.solve_ms, tick_ms        solve time / whole controller tick [ms]
     camera.frame                bool, a camera image was processed this tick
     camera.image_age_ms         how old that image was when processed [ms]: 0 with the serial

@@ -125,6 +125,17 @@ def _finite_uv(p) -> tuple[float, float] | None:
     return float(a[0]), float(a[1])
 
 
+def bound_rectangles(camera: PinholeCamera, safety_px: float, interactive_px: float, active: bool) -> dict:
+    """``draw_camera_overlay``'s bounds_px of an image-bound constraint: the image's edges
+    (``camera.edges_px``, as the constraint takes them) and the two margins inside them."""
+    u_lo, v_lo, u_hi, v_hi = camera.edges_px
+
+    def inset(d):
+        return (u_lo + d, v_lo + d, u_hi - d, v_hi - d)
+
+    return {"image": inset(0.0), "safety": inset(safety_px), "interactive": inset(interactive_px), "active": active}
+
+
 def draw_camera_overlay(rgb: np.ndarray, camera: PinholeCamera, *, scale: int = 2, target_px=None,
                         desired_px=None, points: Iterable = (), bounds_px: dict | None = None,
                         text_lines: Iterable[str] = ()) -> np.ndarray:

@@ -11,6 +11,8 @@
     tick_ms             {median, p99}  controller tick: model update + QP assembly + solve
     tick_split_ms       {model, assembly, solve}: medians of each part
     qp_failures         int    failed solves (each replaced by the fallback command)
+    qp_relaxed_ticks    int    ticks whose hard visibility bounds gave way (infeasible with them;
+                               solved again with their slacks free; null for older logs)
     max_foot_slip_m     float  largest horizontal displacement of a sole from its start
     min_support_margin_m float smallest distance of the CoM's ground projection inside the
                                support polygon (negative: outside)
@@ -129,6 +131,7 @@ class Recorder:
             "com_true_m": balance.com,
             "forces_N": command.forces_N,
             "qp.ok": bool(command.ok),
+            "qp.relaxed": bool(command.relaxed),
             "qp.solve_ms": timing.solve_s * 1e3,
             "tick_ms": timing.total_s * 1e3,
             "truth.foot_slip_m": balance.foot_slip_m,
@@ -164,4 +167,6 @@ def balance_metrics(log: dict) -> dict:
         "min_support_margin_m": float(np.min(finite)) if finite.size else None,
         "max_com_error_m": float(np.max(np.linalg.norm(com - com[0], axis=1))),
         "qp_failures": int(np.sum(~log["qp.ok"])),
+        # logs of earlier versions have no such column
+        "qp_relaxed_ticks": int(np.sum(log["qp.relaxed"])) if "qp.relaxed" in log else None,
     }

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .camera import points_in_camera
+from .camera import PinholeCamera, points_in_camera
 from .config import ConfigError, RunConfig
 from .features import theta_u
 from .loop import ClosedLoop
@@ -53,16 +53,11 @@ def convergence_times(t: np.ndarray, err: np.ndarray, moves: list[float], thresh
     return [time_to_converge(t, err, m, e, threshold) for m, e in zip(moves, ends)]
 
 
-def outside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
-    """How far [px] each pixel lies outside the image (0 inside; NaN stays NaN)."""
+def inside_image_px(uv: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """Signed distance [px] to the nearest of the image's edges (``camera.edges_px``), positive inside."""
     u, v = uv[..., 0], uv[..., 1]
-    return np.maximum.reduce([np.zeros_like(u), -u, u - width, -v, v - height])
-
-
-def inside_image_px(uv: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Signed distance [px] to the nearest image border, positive inside."""
-    u, v = uv[..., 0], uv[..., 1]
-    return np.minimum.reduce([u, width - u, v, height - v])
+    u_lo, v_lo, u_hi, v_hi = camera.edges_px
+    return np.minimum.reduce([u - u_lo, u_hi - u, v - v_lo, v_hi - v])
 
 
 # The scenarios that reproduce each plotted figure of the paper (Fig. 2: the plain gaze, then
@@ -235,10 +230,10 @@ class VisibilityScenario(GazeScenario):
         T = loop.true_camera_placement()
         bodies = [loop.sim.target if n == "target" else loop.landmark_body for n in loop.fov_features]
         P = points_in_camera(T, [loop.sim.body_position(b) for b in bodies])
-        row["truth.fov.inside_px"] = inside_image_px(cam.project(P), cam.width, cam.height)
+        row["truth.fov.inside_px"] = inside_image_px(cam.project(P), cam)
         if len(loop.wall_points_world):
             uv = cam.project(points_in_camera(T, loop.wall_points_world))  # NaN behind the camera
-            row["truth.occlusion.inside_px"] = np.nan_to_num(inside_image_px(uv, cam.width, cam.height), nan=-1e9)
+            row["truth.occlusion.inside_px"] = np.nan_to_num(inside_image_px(uv, cam), nan=-1e9)
             row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered())
             # Wall pixels in this frame (segmentation): the sliver between sampled edge points.
             row["truth.occlusion.wall_pixels"] = (
@@ -278,10 +273,10 @@ class VisibilityScenario(GazeScenario):
         P = points_in_camera(pin.SE3(image.T_world_camera), [loop.sim.target_position()])[0]
         if P[2] <= 0:
             return False
-        u, v = loop.camera.project(P)
-        if not (0 <= u < loop.camera.width and 0 <= v < loop.camera.height):
+        column, row = (round(float(c)) for c in loop.camera.project(P))  # the pixel whose centre is nearest
+        if not (0 <= column < loop.camera.width and 0 <= row < loop.camera.height):
             return False
-        return int(image.segmentation[int(v), int(u)]) == loop.wall_body
+        return int(image.segmentation[row, column]) == loop.wall_body
 
     @classmethod
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:

@@ -52,6 +52,3 @@ class TargetScript:
                 p = p + min_jerk(s) * (self._goals[i] - p)
         self._ended_t = max(self._ended_t, t)
         return p.copy()
-
-    def move_times(self) -> list[float]:
-        return [m.t_s for m in self.moves]

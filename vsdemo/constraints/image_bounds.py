@@ -17,8 +17,10 @@ exactly when it matters most (a reference implementation drops it there). A lowe
 upper bound with both sides negated. ξ and ξ_off are displacements per control step in
 normalized image units. Rows keep a fixed count; inactive rows (feature outside the interactive
 zone, lost, or behind the camera: Z ≤ 0) get an infinite bound. Bounds are given in pixels and
-converted with the intrinsics (eq. 28). Every row has a slack (eq. 15) of large weight so that
-the QP stays feasible when a bound cannot be held. The rows are stored divided by ½Δt²
+converted with the intrinsics (eq. 28). Every row has a slack (eq. 15): with ``hard`` (the
+default) it is held at 0 and released only for a tick whose QP is infeasible with the bounds
+(counted: ``qp.relaxed`` in the log), otherwise it is free at a large weight (a soft bound;
+``WholeBodyController.add_constraint``). The rows are stored divided by ½Δt²
 (feature accelerations, 1/s²): the same inequality, but slack and task residuals then share
 units, and the slack weight need not be extreme (1e6 on displacement-per-step rows made DAQP
 take ~600 iterations, 8 ms).
@@ -63,9 +65,10 @@ class ImageBoundsBase(RowConstraint):
         self.xi, self.xi_off = xi, xi_off
         self.use_Le_dot = use_Le_dot
         self.slack_cols: slice | None = None
-        # Image bounds in normalized coordinates (eq. 28): the pixel edges of the image.
-        x_lo, y_lo = camera.pixel_to_normalized(0.0, 0.0)
-        x_hi, y_hi = camera.pixel_to_normalized(camera.width, camera.height)
+        # Image bounds in normalized coordinates (eq. 28): the image's outer edges.
+        u_lo, v_lo, u_hi, v_hi = camera.edges_px
+        x_lo, y_lo = camera.pixel_to_normalized(u_lo, v_lo)
+        x_hi, y_hi = camera.pixel_to_normalized(u_hi, v_hi)
         self.bounds_xy = (float(x_lo), float(x_hi), float(y_lo), float(y_hi))
         self.active = np.zeros(rows, dtype=bool)
         nv = qdd_cols.stop - qdd_cols.start

@@ -77,44 +77,10 @@ from ..robot import Robot
 from ..state import RobotState
 from .base import RowConstraint
 
-# JVRC-1 bodies (link names of the URDF; each stands for its rigid body of the reduced model).
-# Forearm: *_ELBOW_P_S (elbow to forearm roll); hand: *_WRIST_Y_S (with the locked fingers);
-# chest: WAIST_R_S; pelvis: PELVIS_S (the root body); thigh: *_HIP_Y_S; head: NECK_P_S.
-JVRC1_DEFAULT_PAIRS: list[tuple[str, str]] = [
-    ("R_ELBOW_P_S", "WAIST_R_S"),
-    ("R_ELBOW_P_S", "PELVIS_S"),
-    ("R_ELBOW_P_S", "R_HIP_Y_S"),
-    ("R_WRIST_Y_S", "WAIST_R_S"),
-    ("R_WRIST_Y_S", "PELVIS_S"),
-    ("R_WRIST_Y_S", "R_HIP_Y_S"),
-    ("R_WRIST_Y_S", "NECK_P_S"),
-    ("L_ELBOW_P_S", "WAIST_R_S"),
-    ("L_ELBOW_P_S", "PELVIS_S"),
-    ("L_ELBOW_P_S", "L_HIP_Y_S"),
-    ("L_WRIST_Y_S", "WAIST_R_S"),
-    ("L_WRIST_Y_S", "PELVIS_S"),
-    ("L_WRIST_Y_S", "L_HIP_Y_S"),
-    ("L_WRIST_Y_S", "NECK_P_S"),
-    ("R_WRIST_Y_S", "L_WRIST_Y_S"),
-]
-
 # coal's default 1e-6 stops GJK early: the distance is then off by up to ~1e-6 m, and its finite
 # differences (h = 1e-6) by up to 0.65 against nᵀ(J_b − J_a); with 1e-10 they agree to 1e-8.
 GJK_TOLERANCE = 1e-10
 EPA_TOLERANCE = 1e-10
-
-
-def default_pairs(robot: Robot | None = None) -> list[tuple[str, str]]:
-    """The default JVRC-1 pairs (arms vs torso and thighs, hands vs head, hand vs hand); with a
-    robot, every link is checked to exist and to carry collision geometry."""
-    pairs = list(JVRC1_DEFAULT_PAIRS)
-    if robot is not None:
-        bodies = _collision_vertices(robot)
-        for a, b in pairs:
-            for link in (a, b):
-                if bodies.get(body_joint(robot, link)) is None:
-                    raise ConfigError(f"self-collision link {link!r}: its body has no collision geometry")
-    return pairs
 
 
 def body_joint(robot: Robot, link: str) -> int:

@@ -39,5 +39,7 @@ class Task:
         raise NotImplementedError
 
     def error(self, state: RobotState) -> np.ndarray:
-        """The task error e_des − e used for metrics (same units as the task)."""
+        """The task's error for metrics and logs, in the task's units. Its sign differs: e_des − e
+        for the CoM, posture and orientation tasks; the paper's feature error for the visual
+        tasks (IBVS e = s − s*, PBVS e = [ᵈt_p; θu]), which eq. 12 drives to 0 with e_des = 0."""
         raise NotImplementedError

@@ -27,10 +27,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from ..features import point_acceleration_terms
 from ..perception import PointEstimate
-from ..state import LOCAL, WORLD_ALIGNED, RobotState
+from ..state import LOCAL, RobotState
 from .base import tracking_acceleration
 from .visual import VisualTask
 
@@ -68,14 +69,21 @@ class ImagePointTask(VisualTask):
         v_camera = state.twist(cam, LOCAL)        # = Jp q̇
         a_camera = state.spatial_drift(cam, LOCAL)
         if self.point_frame_id is not None:       # the relative motion of the module docstring
-            R_camera_world = state.placement(cam).rotation.T
-            u = R_camera_world @ state.twist(self.point_frame_id, WORLD_ALIGNED)[:3]
+            # The point's world velocity and classical acceleration in camera axes, from its frame's
+            # LOCAL Jacobian, twist [v; ω] and spatial drift a (cached: the PBVS task's own):
+            # ᶜR_w ṗ = ᶜR_p v, ᶜR_w J̇_point q̇ = ᶜR_p (a_lin + ω × v).
+            p = self.point_frame_id
+            R_camera_point = state.placement(cam).rotation.T @ state.placement(p).rotation
+            nu, a = state.twist(p, LOCAL), state.spatial_drift(p, LOCAL)
+            u = R_camera_point @ nu[:3]
+            a_point = R_camera_point @ (a[:3] + pin.skew(nu[3:]) @ nu[:3])  # (pin.skew: np.cross ~15 µs)
             Jp = Jp.copy()
-            Jp[:3] -= R_camera_world @ state.jacobian(self.point_frame_id, WORLD_ALIGNED)[:3]
+            Jp[:3] -= R_camera_point @ state.jacobian(p, LOCAL)[:3]
             v_camera = v_camera.copy()
             v_camera[:3] -= u
             a_camera = a_camera.copy()
-            a_camera[:3] += np.cross(v_camera[3:], u) - R_camera_world @ state.classical_drift(self.point_frame_id)[:3]
+            a_camera[:3] += pin.skew(v_camera[3:]) @ u - a_point
         Le, e_dot, drift = point_acceleration_terms(f.x, f.y, f.Z, v_camera, a_camera, self.use_Le_dot)
         acc = tracking_acceleration(self.kp, self.kd, 0.0, self.error(), 0.0, e_dot)
         return Le @ Jp, acc - drift
+

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from ..overlay import bound_rectangles
+
 
 @dataclass
 class Snapshot:
@@ -59,6 +61,7 @@ class Snapshot:
     tick_ms_p99: float = float("nan")
     controller_ms: float = float("nan")
     qp_failures: int = 0
+    qp_relaxed_ticks: int = 0   # ticks whose hard visibility bounds gave way
     gains: dict = field(default_factory=dict)   # task -> (k, zeta, w) currently in the loop
     camera: Any = None                          # the PinholeCamera (for the overlay)
     image_points: list = field(default_factory=list)  # other detected spheres (u, v, colour, label)
@@ -144,14 +147,8 @@ def fill_camera(loop, s: Snapshot) -> None:
                       if name != "target" and m is not None and m.detected]
     bounds = [b for b in (loop.fov, loop.occlusion) if b is not None and b.enabled]
     if bounds:
-        W, H = loop.camera.width, loop.camera.height
-
-        def inset(d):
-            return (d, d, W - 1 - d, H - 1 - d)
-
-        b = bounds[0]
-        s.bounds_px = {"image": inset(0.0), "safety": inset(b.safety_px), "interactive": inset(b.interactive_px),
-                       "active": any(bool(np.any(c.active)) for c in bounds)}
+        s.bounds_px = bound_rectangles(loop.camera, bounds[0].safety_px, bounds[0].interactive_px,
+                                       any(bool(np.any(c.active)) for c in bounds))
     if loop.occlusion is not None and loop.occlusion.enabled:
         # the occluder's edge points where the controller's model projects them: in the image,
         # they are about to be pushed out
@@ -232,3 +229,4 @@ def fill_controller(loop, s: Snapshot) -> None:
     if len(recent):
         s.controller_ms = float(np.median(recent.sum(axis=1))) * 1e3
     s.qp_failures = stats.qp_failures
+    s.qp_relaxed_ticks = stats.relaxed_ticks

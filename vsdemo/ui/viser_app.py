@@ -756,7 +756,7 @@ class App:
             ("lag behind real time, p99", f(s.lag_ms_p99, "{:.1f} ms")),
             ("loop tick median / p99", f"{f(s.tick_ms_median, '{:.2f}')} / {f(s.tick_ms_p99, '{:.1f}')} ms"),
             ("controller tick (median)", f(s.controller_ms, "{:.2f} ms")),
-            ("QP failures", str(s.qp_failures)),
+            ("QP failures / visibility relaxed", f"{s.qp_failures} / {s.qp_relaxed_ticks} ticks"),
             ("balance margin", f(s.balance_margin_m * 1e3 if s.balance_margin_m is not None else None, "{:.0f} mm")),
             ("gaze", gaze),
             ("gaze error", "–" if s.gaze_error_px is None else "{:.1f} px".format(math.hypot(*s.gaze_error_px))),
