@@ -3,7 +3,7 @@
 scenario: stand            # name of the scenario (see `python app.py --list-scenarios`)
 robot: jvrc1               # robot config in configs/robots/
 duration_s: 10.0           # simulated time of a headless run [s]
-seed: 0                    # seeds every random choice (image noise, random waypoints)
+seed: 0                    # seeds every random choice (the image's pixel noise)
 
 sim:
   dt_control_s: 0.005      # control period [s] (the paper: 5 ms on HRP-4)

@@ -321,3 +321,24 @@ def test_joint_limit_bounds_are_the_velocity_dampers(robot):
     np.testing.assert_allclose(b.lower, (v_lo - v[6:]) / dt, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(b.upper, (v_hi - v[6:]) / dt, rtol=1e-12, atol=1e-9)
     assert b.cols == slice(6, robot.nv)
+
+
+def test_a_foot_out_of_contact_carries_no_force_and_its_rows_are_free(robot):
+    """ContactSet.in_contact (nothing switches it yet: no contact detection, both feet stay down;
+    walking would): a lifted foot's corner forces are bounded to 0, its acceleration rows become
+    free inequalities, and the weight goes to the other foot; put down again, all is restored."""
+    ctrl, q0 = make_controller(robot)
+    ctrl.step(q0, np.zeros(robot.nv))
+    contacts, rows = ctrl.contacts, ctrl.layout.slices["contact_acceleration"]
+    lifted = contacts.feet[1]
+    both = ctrl.last_x[ctrl.force_cols].reshape(-1, 3)
+    contacts.in_contact[lifted] = False
+    cmd = ctrl.step(q0, np.zeros(robot.nv))
+    p, forces = ctrl.last_problem, cmd.forces_N.reshape(-1, 3)
+    assert cmd.ok and np.all(forces[4:] == 0.0) and forces[:4, 2].sum() > 0.9 * ctrl.weight_N
+    assert np.all(p.u[rows][6:] == INF) and not p.is_equality[rows].any()
+    assert np.allclose(p.l[rows][:6], p.u[rows][:6])  # the standing foot keeps its equality
+    contacts.in_contact[lifted] = True
+    cmd = ctrl.step(q0, np.zeros(robot.nv))
+    assert ctrl.last_problem.is_equality[rows].all()
+    np.testing.assert_allclose(cmd.forces_N.reshape(-1, 3), both, atol=1e-6)

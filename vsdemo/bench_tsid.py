@@ -61,7 +61,7 @@ import numpy as np
 import pinocchio as pin
 
 from .bench import _stats_ms
-from .config import load_run_config
+from .config import damping_from_ratio, load_run_config
 from .controller import WholeBodyController
 from .loop import ClosedLoop
 from .qp import Objective
@@ -72,6 +72,7 @@ BUILD_HINT = "tsid is not importable: build it with `bash benchmarks/build_tsid.
 
 WRIST_FRAME = "R_WRIST_Y_S"
 WRIST_KP, WRIST_WEIGHT = 10.0, 100.0
+WRIST_KD = damping_from_ratio(WRIST_KP, 1.0)  # critically damped, as the other tasks
 WRIST_GOAL_OFFSET_M = np.array([0.04, 0.0, 0.03])  # world axes, from the half-sitting wrist pose
 WRIST_GOAL_ROTATION_RAD = np.array([0.0, 0.1, 0.0])  # local rotation vector
 TSID_FORCE_REGULARIZATION = 1e-5
@@ -158,9 +159,8 @@ def build_ours(robot, q0: np.ndarray, dt: float, goal: pin.SE3, self_collision: 
     (TSID has no such constraint: it is not part of the compared task set)."""
     assignments = [] if self_collision else ["controller.self_collision.enabled=false"]
     ctrl = WholeBodyController(robot, load_run_config("stand", assignments=assignments).controller, dt, q0)
-    kd = 2.0 * np.sqrt(WRIST_KP)
-    ctrl.tasks.append(
-        BenchmarkSE3Task("right_wrist_se3", robot.frame_id(WRIST_FRAME), WRIST_KP, kd, WRIST_WEIGHT, ctrl.qdd_cols, goal)
+    ctrl.add_task(
+        BenchmarkSE3Task("right_wrist_se3", robot.frame_id(WRIST_FRAME), WRIST_KP, WRIST_KD, WRIST_WEIGHT, ctrl.qdd_cols, goal)
     )
     return ctrl
 
@@ -214,7 +214,7 @@ class TsidController:
 
         wrist = tsid.TaskSE3Equality("right_wrist_se3", self.wrapper, WRIST_FRAME)
         wrist.setKp(WRIST_KP * np.ones(6))
-        wrist.setKd(2.0 * np.sqrt(WRIST_KP) * np.ones(6))
+        wrist.setKd(WRIST_KD * np.ones(6))
         self._reference(tsid, wrist, "wrist_ref", goal)
         form.addMotionTask(wrist, WRIST_WEIGHT, 1, 0.0)
         self.tasks += [com, base, posture, wrist]

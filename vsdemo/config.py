@@ -106,6 +106,16 @@ class SimConfig:
     fall_max_tilt_rad: float = bounded(0.0, 3.2, lo_open=True)
 
 
+def damping_from_ratio(kp: float, damping_ratio: float) -> float:
+    """b of eq. 12 from the stiffness k and the damping ratio ζ: b = 2 ζ √k (ζ = 1: critical)."""
+    return 2.0 * damping_ratio * kp ** 0.5
+
+
+def ratio_from_damping(kp: float, kd: float) -> float:
+    """ζ = b / (2 √k), the inverse of :func:`damping_from_ratio` (0 without stiffness)."""
+    return kd / (2.0 * kp ** 0.5) if kp > 0 else 0.0
+
+
 @dataclasses.dataclass(frozen=True)
 class GainsConfig:
     kp: float = nonneg()                  # stiffness k of eq. 12 [1/s^2]
@@ -114,7 +124,7 @@ class GainsConfig:
 
     @property
     def kd(self) -> float:
-        return 2.0 * self.damping_ratio * self.kp ** 0.5
+        return damping_from_ratio(self.kp, self.damping_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -201,7 +211,7 @@ class GazeConfig:
 
     @property
     def kd(self) -> float:
-        return 2.0 * self.damping_ratio * self.kp ** 0.5
+        return damping_from_ratio(self.kp, self.damping_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,7 +240,7 @@ class HandConfig:
 
     @property
     def kd(self) -> float:
-        return 2.0 * self.damping_ratio * self.kp ** 0.5
+        return damping_from_ratio(self.kp, self.damping_ratio)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -142,7 +142,7 @@ class WholeBodyController:
             c.base_orientation.kp, c.base_orientation.kd, c.base_orientation.weight, self.qdd_cols,
             np.eye(3),
         )
-        self.posture_task = PostureTask(c.posture.kp, c.posture.kd, c.posture.weight, self.qdd_cols, nv, q0[7:])
+        self.posture_task = PostureTask(c.posture.kp, c.posture.kd, c.posture.weight, self.qdd_cols, q0[7:])
         self.force_regularization = ForceRegularization(
             c.contacts.force_regularization_weight, self.force_cols, n_points, self.weight_N
         )
@@ -181,6 +181,11 @@ class WholeBodyController:
         self.last_command: Command | None = None
 
     # ------------------------------------------------------------------ set-up
+
+    def add_task(self, task: Task) -> None:
+        """Add an objective (e.g. a visual task, eq. 14): each tick its ``objective()`` adds
+        w JᵀJ to H and −w Jᵀr to g. Tasks touch no rows, so one can be added at any time."""
+        self.tasks.append(task)
 
     def add_constraint(self, constraint, slack_weight: float | None = None, hard: bool = True) -> None:
         """Register a row constraint before the first solve.

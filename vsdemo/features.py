@@ -152,8 +152,8 @@ def point_interaction_matrix_rate(x: float, y: float, Z: float,
     """Eq. 18: L̇e (2x6), the entry-wise time derivative of eq. 17.
 
     (xdot, ydot, Zdot) are the feature rates, e.g. from point_feature_rates(): Zdot must come
-    from eq. 19 evaluated at the image POSITION (x, y) with the [v; ω] twist order (a known
-    bug elsewhere builds it from (ẋ, ẏ) and with swapped twist halves).
+    from eq. 19 evaluated at the image POSITION (x, y) with the [v; ω] twist order (building it
+    from (ẋ, ẏ), or with the twist's halves swapped, is an easy mistake: the tests would catch it).
     """
     Z = _check_depth(Z, "point_interaction_matrix_rate")
     _check_finite("point_interaction_matrix_rate", x=x, y=y, xdot=xdot, ydot=ydot, Zdot=Zdot)

@@ -30,7 +30,7 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
                                 35 ms: whole 5 ms ticks between 30 Hz frames); NaN without a frame
     tasks.<name>.error          task error, task-dependent dim (gaze: (2,) normalized image
                                 units e_x, e_y; hand: (6,) translation [m] then theta-u [rad])
-    tasks.<name>.weight         the task's weight in the QP (eq. 33)
+    tasks.<name>.weight         the task's weight in the QP (eq. 32)
     features.<name>.px          (2,) pixel position (u, v), NaN when not seen
     constraints.<name>.active   bool or bool array, the constraint is in its interactive zone
     constraints.<name>.margin_px distance to the safety bound [px]

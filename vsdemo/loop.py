@@ -21,7 +21,7 @@ from .config import ConfigError, RunConfig
 from .constraints.image_bounds import FieldOfView, OcclusionAvoidance
 from .controller import Command, WholeBodyController
 from .marker import MarkerPoseEstimator
-from .perception import Perception, PointEstimate
+from .perception import Perception, PointEstimate, frame_due
 from .robot import Robot, load_robot
 from .sim import Simulation, SimState
 from .targets import Move, TargetScript
@@ -214,7 +214,7 @@ class ClosedLoop:
                 "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
                 robot.nv, h.use_Le_dot, h.fade_s, self.dt, h.max_pull_m_s2, h.max_pull_rad_s2,
             )
-            self.controller.tasks.append(self.hand)
+            self.controller.add_task(self.hand)
         self._build_visibility()
         if cfg.gaze.enabled:
             g = cfg.gaze
@@ -226,7 +226,7 @@ class ClosedLoop:
                 robot.nv, desired, g.use_Le_dot, g.fade_s, self.dt,
                 point_frame_id=self.hand_frame_id if on_hand else None,
             )
-            self.controller.tasks.append(self.gaze)
+            self.controller.add_task(self.gaze)
 
     def _build_visibility(self) -> None:
         """Scene objects of the visibility constraints, and the constraints (Sec. III)."""
@@ -343,7 +343,7 @@ class ClosedLoop:
     def _frame_due(self) -> bool:
         if self.renderer is None:
             return self.perception.frame_due(self.tick)
-        return self.tick * self.dt >= self._frames_submitted / self.cfg.camera.rate_hz - 1e-9
+        return frame_due(self.tick, self.dt, self._frames_submitted, self.cfg.camera.rate_hz)
 
     def _see(self) -> None:
         """Camera frame if due (rendered from the true state), else predict the features.
@@ -356,7 +356,7 @@ class ClosedLoop:
             if self._frame_due():
                 self._take_frame(T_world_camera_model, T_world_hand_model)
             else:
-                v_camera = s.jacobian(self.robot.camera_frame_id) @ s.v
+                v_camera = s.twist(self.robot.camera_frame_id)  # LOCAL, cached for the tick
                 self.perception.between_frames(v_camera)
                 if self.renderer is not None:
                     self._twists_since.append(v_camera)

@@ -119,6 +119,12 @@ class LinkPoseEstimate:
         return self.T_world_link * (self._T_world_link_model_at_frame.actInv(T_world_link_model))
 
 
+def frame_due(tick: int, dt: float, frames_so_far: int, rate_hz: float) -> bool:
+    """The camera's schedule: True at the first control tick at or after frame time k / rate_hz,
+    k the number of frames taken so far."""
+    return tick * dt >= frames_so_far / rate_hz - 1e-9
+
+
 class Perception:
     """Camera schedule + detection of named spheres (target, landmark) and of a link marker,
     with seeded pixel noise, and the features' estimates between frames."""
@@ -148,8 +154,7 @@ class Perception:
 
     def frame_due(self, tick: int) -> bool:
         """True at the first tick at or after each frame time k / rate_hz."""
-        next_frame_t = self.frames / self.rate_hz
-        return tick * self.dt >= next_frame_t - 1e-9
+        return frame_due(tick, self.dt, self.frames, self.rate_hz)
 
     def process(self, image: CameraImage, t: float, T_world_camera_model: pin.SE3 | None = None,
                 T_world_link_model: pin.SE3 | None = None) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .features import skew
 from .robot import Robot
 
 LOCAL = pin.ReferenceFrame.LOCAL
@@ -99,7 +100,7 @@ class RobotState:
         """(3, nv) Jacobian of the world velocity of a point fixed in a frame."""
         J = self.jacobian(frame_id, WORLD_ALIGNED)
         r = self.data.oMf[frame_id].rotation @ p_frame
-        return J[:3] - _skew(r) @ J[3:]
+        return J[:3] - skew(r) @ J[3:]
 
     def point_drift_world(self, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
         """Classical acceleration of a point fixed in a frame at qdd = 0, world axes."""
@@ -108,6 +109,3 @@ class RobotState:
         r = self.data.oMf[frame_id].rotation @ p_frame
         return a[:3] + np.cross(a[3:], r) + np.cross(w, np.cross(w, r))
 
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])

@@ -3,7 +3,8 @@
 Each foot carries 4 corner points with one 3D force each (world axes), so the friction cone is
 linearized per point (a pyramid) and the CoP stays in the sole by construction. A foot that is
 not in contact keeps its variables and rows (fixed sparsity) with forces bounded to zero and
-free acceleration rows.
+free acceleration rows (tested; nothing switches ``ContactSet.in_contact`` yet: both feet stay
+down in every scenario, walking would lift them).
 """
 
 from __future__ import annotations

@@ -49,7 +49,9 @@ class ImagePointTask(VisualTask):
         self.feature = PointEstimate()
 
     def set_feature(self, estimate: PointEstimate) -> None:
-        """The current estimate; a lost one keeps the last seen feature while the task fades."""
+        """The current estimate. A lost one keeps the task on the last estimate it was given while
+        it fades: for the target, Perception's own estimate, which goes on being predicted from
+        the camera's motion; for the wrist, the last point seen."""
         if estimate.visible:
             self.feature = estimate
         self._set_visible(estimate.visible)

@@ -15,7 +15,7 @@ from .base import Task, tracking_acceleration
 class PostureTask(Task):
     name = "posture"
 
-    def __init__(self, kp: float, kd: float, weight: float, cols: slice, nv: int, q_joints_ref: np.ndarray):
+    def __init__(self, kp: float, kd: float, weight: float, cols: slice, q_joints_ref: np.ndarray):
         n = len(q_joints_ref)
         super().__init__(weight, slice(cols.stop - n, cols.stop))  # the joint columns of q̈
         self.kp, self.kd = kp, kd

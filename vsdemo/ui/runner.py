@@ -28,7 +28,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..config import ConfigError, RunConfig, available_scenarios, config_from_data, load_run_config, merge, to_plain
+from ..config import (
+    ConfigError, RunConfig, available_scenarios, config_from_data, damping_from_ratio, load_run_config, merge,
+    ratio_from_damping, to_plain,
+)
 from ..loop import ClosedLoop, hand_goal_pose
 from ..record import OutputDirError
 from ..targets import Move, TargetScript
@@ -201,7 +204,7 @@ class RealTimeRunner:
         for name in GAIN_TASKS:
             task = self._task(name)
             if task is not None:
-                zeta = task.kd / (2.0 * math.sqrt(task.kp)) if task.kp > 0 else 0.0
+                zeta = ratio_from_damping(task.kp, task.kd)
                 out[name] = (float(task.kp), float(zeta), float(task.weight))
         return out
 
@@ -278,7 +281,7 @@ class RealTimeRunner:
                 return
             self.settings[key] = gains
             k, zeta, w = gains
-            task.kp, task.kd, task.weight = k, 2.0 * zeta * math.sqrt(k), w
+            task.kp, task.kd, task.weight = k, damping_from_ratio(k, zeta), w
 
     def _toggle(self, name: str, on: bool) -> None:
         """Switch a task or constraint live; a part the loop lacks, or the model error: rebuild."""
