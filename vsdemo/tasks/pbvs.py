@@ -59,7 +59,7 @@ class PoseTask(VisualTask):
         R_d_p = self.T_d_p.rotation
         e = self.error()
         Jp = state.jacobian(self.frame_id, LOCAL)
-        v_p = Jp @ state.v
+        v_p = state.twist(self.frame_id, LOCAL)  # = Jp q̇ (cached: the gaze on the wrist shares it)
         Le = pose_interaction_matrix(R_d_p, e[3:])
         e_dot = Le @ v_p
         drift = Le @ state.spatial_drift(self.frame_id, LOCAL)
