@@ -5,7 +5,8 @@ import pytest
 
 from conftest import run_scenario
 from vsdemo.config import load_run_config
-from vsdemo.loop import ClosedLoop, signed_distance_in_polygon, support_polygon, tilt_rad
+from vsdemo.balance import signed_distance_in_polygon, support_polygon, tilt_rad
+from vsdemo.loop import ClosedLoop
 
 
 @pytest.mark.parametrize("command", ["torque", "position"])
