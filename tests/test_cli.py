@@ -272,3 +272,13 @@ def test_what_else_the_pybullet_import_prints_is_passed_on(tmp_path):
     out, err = _import_quietly(tmp_path, fake)
     assert out.strip() == "ImportError no such build"
     assert err == "something to know\nfd 2 after\nsys.stderr after\n", err
+
+
+def test_compare_with_a_corrupt_summary_names_the_file(tmp_path):
+    for name, text in (("a", '{"fell": false}'), ("b", '{"fell": false,\n')):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(text)
+    r = run_app("compare", str(tmp_path / "a"), str(tmp_path / "b"))
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert lines[0].startswith(f"error: {tmp_path / 'b' / 'summary.json'}: not a valid summary.json")

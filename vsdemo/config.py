@@ -531,7 +531,8 @@ def resolve_run_data(
     config_file: Path | None = None,
     assignments: list[str] | None = None,
 ) -> dict:
-    """default.yaml <- scenario (or a saved config.yaml) <- --set; returns the raw merged dict."""
+    """default.yaml <- a saved config.yaml (``config_file``) <- the scenario's file <- --set, each
+    if given, later ones overriding earlier ones; returns the raw merged dict."""
     data = read_yaml(CONFIG_DIR / "default.yaml")
     if config_file is not None:
         data = merge(data, read_yaml(config_file))

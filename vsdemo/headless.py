@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig, load_run_config
+from .config import ConfigError, RunConfig, load_run_config
 from .loop import ClosedLoop
 from .record import Recorder, balance_metrics, write_config, write_json_atomic
 from .scenarios import make_scenario, scenario_class
@@ -218,6 +218,14 @@ def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:
     Image.fromarray(camera_overlay(loop, loop.perception.last_image.rgb)).save(path)
 
 
+def read_summary(path: Path) -> dict:
+    """A recorded run's summary.json; ConfigError naming the file if it is not valid JSON."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: not a valid summary.json ({exc})") from None
+
+
 def report(run_dir: Path) -> dict:
     """Recompute the summary's metrics, its verdict and the figures of a recorded run from its
     log (the machine's timings and how the run ended are kept from summary.json, if any)."""
@@ -227,7 +235,7 @@ def report(run_dir: Path) -> dict:
     cfg = load_run_config(config_file=run_dir / "config.yaml")
     log = read_log(run_dir / "log")
     old_path = run_dir / "summary.json"
-    old = json.loads(old_path.read_text()) if old_path.is_file() else {}
+    old = read_summary(old_path) if old_path.is_file() else {}
     run = {k: old[k] for k in (*TIMING_FIELDS, "fall_reason", "fall_time_s", "final_joint_angles_rad") if k in old}
     run["complete"], run["stopped_reason"] = old.get("complete", False), old.get("stopped_reason", "")
     if not old:  # no summary.json (a killed run): how it ended, as far as the log tells
@@ -259,8 +267,8 @@ def flatten(d: dict, prefix: str = "") -> dict:
 
 def compare(dir_a: Path, dir_b: Path) -> str:
     """A table of the summaries' metrics that differ: a, b and b − a for numbers."""
-    a = flatten(json.loads((Path(dir_a) / "summary.json").read_text()))
-    b = flatten(json.loads((Path(dir_b) / "summary.json").read_text()))
+    a = flatten(read_summary(Path(dir_a) / "summary.json"))
+    b = flatten(read_summary(Path(dir_b) / "summary.json"))
     lines = [f"{'metric':<52} {'A':>14} {'B':>14} {'B - A':>12}"]
     for key in sorted(set(a) | set(b)):
         if key.startswith("final_joint_angles_rad"):
