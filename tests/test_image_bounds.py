@@ -187,3 +187,30 @@ def test_disabled_fov_lets_the_feature_cross_and_reenabling_restores_the_rows(ro
     np.testing.assert_allclose(p.A[rows], A_on, atol=1e-12)
     np.testing.assert_allclose(p.u[rows], u_on)
     assert margin > -1e-9
+
+
+def test_one_image_edge_for_the_rows_the_metrics_and_the_overlay():
+    """The image's edges are half a pixel beyond its border pixels' centres, for the bounds' rows,
+    the metrics' distance to the edge and the overlay's rectangles; the occlusion's margins lie
+    outside the image, so the overlay draws only the edges for it."""
+    from types import SimpleNamespace
+
+    from vsdemo.overlay import bound_rectangles
+    from vsdemo.scenarios import inside_image_px
+
+    edges = CAMERA.edges_px
+    assert edges == (-0.5, -0.5, CAMERA.width - 0.5, CAMERA.height - 0.5)
+    u_lo, v_lo, u_hi, v_hi = edges
+    fov = FieldOfView(CAMERA, 0, slice(0, 6), 1, DT, 8.0, 30.0, 0.003, 1e-4)
+    x_lo, y_lo = CAMERA.pixel_to_normalized(u_lo, v_lo)
+    x_hi, y_hi = CAMERA.pixel_to_normalized(u_hi, v_hi)
+    assert fov.bounds_xy == pytest.approx((x_lo, x_hi, y_lo, y_hi), abs=1e-15)
+    uv = np.array([[u_lo, 100.0], [50.0, v_hi], [u_hi - 3.0, 100.0], [u_lo - 2.0, 100.0]])
+    np.testing.assert_allclose(inside_image_px(uv, CAMERA), [0.0, 0.0, 3.0, -2.0])
+    assert bound_rectangles(CAMERA, fov, None) == {
+        "image": edges, "safety": (u_lo + 8, v_lo + 8, u_hi - 8, v_hi - 8),
+        "interactive": (u_lo + 30, v_lo + 30, u_hi - 30, v_hi - 30), "active": False}
+    occlusion = SimpleNamespace(enabled=True, active=np.array([False, True]), safety_px=8.0, interactive_px=30.0)
+    assert bound_rectangles(CAMERA, None, occlusion) == {"image": edges, "active": True}
+    fov.enabled = False
+    assert bound_rectangles(CAMERA, fov, None) is None

@@ -336,7 +336,7 @@ def test_a_foot_out_of_contact_carries_no_force_and_its_rows_are_free(robot):
     cmd = ctrl.step(q0, np.zeros(robot.nv))
     p, forces = ctrl.last_problem, cmd.forces_N.reshape(-1, 3)
     assert cmd.ok and np.all(forces[4:] == 0.0) and forces[:4, 2].sum() > 0.9 * ctrl.weight_N
-    assert np.all(p.u[rows][6:] == INF) and not p.is_equality[rows].any()
+    assert np.all(p.u[rows][6:] == INF) and np.all(p.l[rows][6:] == -INF) and not p.is_equality[rows].any()
     assert np.allclose(p.l[rows][:6], p.u[rows][:6])  # the standing foot keeps its equality
     contacts.in_contact[lifted] = True
     cmd = ctrl.step(q0, np.zeros(robot.nv))

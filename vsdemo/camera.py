@@ -38,6 +38,13 @@ def _finite_positive(name: str, value: float) -> None:
         raise ValueError(f"{name} must be a finite positive number, got {value!r}")
 
 
+def image_edges_px(width: int, height: int) -> tuple[float, float, float, float]:
+    """(u_min, v_min, u_max, v_max) [px]: an image's outer edges, half a pixel beyond the centres
+    of its border pixels (pixel centres at integers). The image bounds of eq. 28-31, their
+    metrics, their overlay and the config's checks all use these."""
+    return -0.5, -0.5, width - 0.5, height - 0.5
+
+
 @dataclass(frozen=True)
 class PinholeCamera:
     """Ideal pinhole camera, no distortion.
@@ -109,10 +116,8 @@ class PinholeCamera:
 
     @property
     def edges_px(self) -> tuple[float, float, float, float]:
-        """(u_min, v_min, u_max, v_max) [px]: the image's outer edges, half a pixel beyond the
-        centres of its border pixels (pixel centres at integers). The image bounds of eq. 28-31,
-        their metrics and their overlay all use these."""
-        return -0.5, -0.5, self.width - 0.5, self.height - 0.5
+        """:func:`image_edges_px` of this camera's image."""
+        return image_edges_px(self.width, self.height)
 
     # --- eq. 28 ---------------------------------------------------------------------------
     def pixel_to_normalized(self, u_px, v_px):

@@ -21,6 +21,8 @@ from typing import Any, Literal
 
 import yaml
 
+from .camera import image_edges_px
+
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
@@ -298,7 +300,7 @@ class PushConfig:
 class RunConfig:
     scenario: str
     robot: str
-    duration_s: float = positive()
+    duration_s: float = bounded(0.0, 86400.0, lo_open=True)  # a day at most: a typo must not fill the disk
     seed: int = nonneg()
     sim: SimConfig
     controller: ControllerConfig
@@ -472,6 +474,9 @@ def _check_relations(cfg: RunConfig) -> None:
             "controller.joint_limits.safety_fraction: must be < interactive_fraction "
             f"({jl.interactive_fraction}), got {jl.safety_fraction}"
         )
+    if cfg.duration_s < cfg.sim.dt_control_s - 1e-12:
+        raise ConfigError(f"duration_s: must be at least one control period ({cfg.sim.dt_control_s:g} s), "
+                          f"got {cfg.duration_s:g}")
     physics_dt_s = cfg.sim.dt_control_s / cfg.sim.physics_substeps
     if cfg.sim.command == "position" and physics_dt_s > 0.001 + 1e-12:
         raise ConfigError(  # PyBullet's stiff joint servos: with 5 ms steps the robot fell (README)
@@ -496,13 +501,17 @@ def _check_relations(cfg: RunConfig) -> None:
     width, height = cfg.camera.width_px, cfg.camera.height_px
     if cfg.gaze.desired_px is not None:
         u, v = cfg.gaze.desired_px
-        if not (0 <= u <= width and 0 <= v <= height):
-            raise ConfigError(f"gaze.desired_px: must be inside the {width}x{height} image, got [{u}, {v}]")
+        u_lo, v_lo, u_hi, v_hi = image_edges_px(width, height)
+        if not (u_lo <= u <= u_hi and v_lo <= v <= v_hi):
+            raise ConfigError(f"gaze.desired_px: must be inside the {width}x{height} image "
+                              f"([{u_lo:g}, {u_hi:g}] x [{v_lo:g}, {v_hi:g}] px), got [{u}, {v}]")
     for name in ("fov", "occlusion"):
         b = getattr(cfg, name)
         if b.interactive_px <= b.safety_px:
             raise ConfigError(f"{name}.interactive_px: must be > safety_px ({b.safety_px}), got {b.interactive_px}")
-        if b.enabled and b.interactive_px >= min(width, height) / 2:  # else two opposite edges' zones overlap
+        # The field of view's zones lie inside the image: wider than half of it, two opposite
+        # edges' zones would overlap (the occlusion's lie outside: no such limit)
+        if name == "fov" and b.enabled and b.interactive_px >= min(width, height) / 2:
             raise ConfigError(f"{name}.interactive_px: must be < half the {width}x{height} image's smaller side "
                               f"({min(width, height) / 2:g}), got {b.interactive_px}")
         if b.enabled and not cfg.camera.enabled:

@@ -54,7 +54,7 @@ class Command:
     forces_N: np.ndarray        # (3 * n_points,) world axes, point-major
     tau_Nm: np.ndarray          # (n_joints,)
     ok: bool                    # False: the fallback command after a failed solve
-    relaxed: bool = False       # the hard visibility bounds gave way this tick (see add_constraint)
+    relaxed: bool = False       # solved only with the hard visibility slacks free (add_constraint)
 
 
 @dataclass
@@ -255,9 +255,10 @@ class WholeBodyController:
             try:
                 x = self.solver.solve(problem).x
             except NoSolution:
-                if not self.slack_bounds:
+                hard = [b for b in self.slack_bounds if np.any(b.upper < INF)]  # slacks held at 0
+                if not hard:
                     raise
-                for b in self.slack_bounds:  # hard visibility bounds give way for this tick only
+                for b in hard:  # hard visibility bounds give way for this tick only
                     problem.ub[b.cols] = INF
                 x = self.solver.solve(problem).x
                 relaxed = True

@@ -47,11 +47,7 @@ def camera_overlay(loop, rgb: np.ndarray, scale: int = 2) -> np.ndarray:
         desired_px = cam.normalized_to_pixel(*loop.gaze.desired_xy)
         e = loop.gaze.error()
         lines.append(f"gaze e = ({e[0]:+.3f}, {e[1]:+.3f})")
-    for name in ("fov", "occlusion"):
-        c = getattr(loop, name)
-        if c is None:
-            continue
-        bounds = bound_rectangles(cam, c.safety_px, c.interactive_px, bool(c.active.any()))
+    bounds = bound_rectangles(cam, loop.fov, loop.occlusion)
     if len(loop.wall_points_world):
         # The occluder's sampled points as the controller projects them (its own camera model).
         P = points_in_camera(loop.controller.state.placement(loop.robot.camera_frame_id), loop.wall_points_world)

@@ -221,9 +221,12 @@ def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:
 def read_summary(path: Path) -> dict:
     """A recorded run's summary.json; ConfigError naming the file if it is not valid JSON."""
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ConfigError(f"{path}: not a valid summary.json ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: not a valid summary.json (not a JSON object)")
+    return data
 
 
 def report(run_dir: Path) -> dict:
@@ -269,17 +272,15 @@ def compare(dir_a: Path, dir_b: Path) -> str:
     """A table of the summaries' metrics that differ: a, b and b − a for numbers."""
     a = flatten(read_summary(Path(dir_a) / "summary.json"))
     b = flatten(read_summary(Path(dir_b) / "summary.json"))
-    lines = [f"{'metric':<52} {'A':>14} {'B':>14} {'B - A':>12}"]
-    for key in sorted(set(a) | set(b)):
-        if key.startswith("final_joint_angles_rad"):
-            continue
+    keys = [k for k in sorted(set(a) | set(b)) if not k.startswith("final_joint_angles_rad") and a.get(k) != b.get(k)]
+    width = max([52, *map(len, keys)])
+    lines = [f"{'metric':<{width}} {'A':>14} {'B':>14} {'B - A':>12}"]
+    for key in keys:
         va, vb = a.get(key), b.get(key)
-        if va == vb:
-            continue
         num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb))
         delta = f"{vb - va:+12.4g}" if num else ""
         fmt = lambda v: f"{v:14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{str(v):>14.14}"
-        lines.append(f"{key:<52} {fmt(va)} {fmt(vb)} {delta}")
+        lines.append(f"{key:<{width}} {fmt(va)} {fmt(vb)} {delta}")
     if len(lines) == 1:
         return "no metric differs (the joint angles are not compared)"
     return "\n".join(lines)

@@ -21,8 +21,8 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
     com_true_m                  (3,) the simulator's CoM, world [m]
     forces_N                    (3·n_points,) contact forces [N], world, x y z per point
     qp.ok                       bool, the QP solved (False: the fallback command was used)
-    qp.relaxed                  bool, the hard visibility bounds gave way this tick (infeasible
-                                with them: solved again with their slacks free)
+    qp.relaxed                  bool, the QP failed with the hard visibility bounds this tick and
+                                was solved again with their slacks free
     qp.solve_ms, tick_ms        solve time / whole controller tick [ms]
     camera.frame                bool, a camera image was processed this tick
     camera.image_age_ms         how old that image was when processed [ms]: 0 with the serial
@@ -32,8 +32,10 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
                                 units e_x, e_y; hand: (6,) translation [m] then theta-u [rad])
     tasks.<name>.weight         the task's weight in the QP (eq. 32)
     features.<name>.px          (2,) pixel position (u, v), NaN when not seen
-    constraints.<name>.active   bool or bool array, the constraint is in its interactive zone
-    constraints.<name>.margin_px distance to the safety bound [px]
+    constraints.<name>.active   bool, a row of the constraint is in its interactive zone
+    constraints.<name>.max_slack the largest of its slacks this tick (0 while the bounds hold)
+    truth.<name>.*              ground truth for the metrics only (e.g. truth.fov.inside_px: each
+                                feature's distance inside the image's edges [px], from the true pose)
 
 Column names: letters, digits, ``_``, ``-`` and ``.``; 't' is reserved.
 """

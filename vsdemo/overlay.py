@@ -125,15 +125,24 @@ def _finite_uv(p) -> tuple[float, float] | None:
     return float(a[0]), float(a[1])
 
 
-def bound_rectangles(camera: PinholeCamera, safety_px: float, interactive_px: float, active: bool) -> dict:
-    """``draw_camera_overlay``'s bounds_px of an image-bound constraint: the image's edges
-    (``camera.edges_px``, as the constraint takes them) and the two margins inside them."""
+def bound_rectangles(camera: PinholeCamera, fov, occlusion) -> dict | None:
+    """``draw_camera_overlay``'s bounds_px of the visibility constraints that are on (each None or
+    with ``enabled``, ``active``, ``safety_px``, ``interactive_px``): the image's edges
+    (``camera.edges_px``, as the rows take them) and the field of view's two margins inside them.
+    The occlusion's margins lie outside the image (they keep points out), off the picture: only
+    the edges are drawn for it. None when neither is on."""
+    on = [c for c in (fov, occlusion) if c is not None and c.enabled]
+    if not on:
+        return None
     u_lo, v_lo, u_hi, v_hi = camera.edges_px
 
     def inset(d):
         return (u_lo + d, v_lo + d, u_hi - d, v_hi - d)
 
-    return {"image": inset(0.0), "safety": inset(safety_px), "interactive": inset(interactive_px), "active": active}
+    rectangles = {"image": inset(0.0), "active": any(bool(np.any(c.active)) for c in on)}
+    if fov in on:
+        rectangles["safety"], rectangles["interactive"] = inset(fov.safety_px), inset(fov.interactive_px)
+    return rectangles
 
 
 def draw_camera_overlay(rgb: np.ndarray, camera: PinholeCamera, *, scale: int = 2, target_px=None,

@@ -11,8 +11,8 @@
     tick_ms             {median, p99}  controller tick: model update + QP assembly + solve
     tick_split_ms       {model, assembly, solve}: medians of each part
     qp_failures         int    failed solves (each replaced by the fallback command)
-    qp_relaxed_ticks    int    ticks whose hard visibility bounds gave way (infeasible with them;
-                               solved again with their slacks free; null for older logs)
+    qp_relaxed_ticks    int    ticks whose QP failed with the hard visibility bounds and was solved
+                               again with their slacks free (null for older logs)
     max_foot_slip_m     float  largest horizontal displacement of a sole from its start
     min_support_margin_m float smallest distance of the CoM's ground projection inside the
                                support polygon (negative: outside)

@@ -366,16 +366,25 @@ class HandScenario(Scenario):
     def row(self) -> dict:
         loop = self.loop
         hand = loop.hand
+        row = {}
+        if self.gaze_on_wrist(loop.cfg):  # the servoed feature's error (the image's wrist, eye-to-hand)
+            gaze = loop.gaze
+            row["tasks.gaze.error"] = gaze.error() if gaze is not None and gaze.visible else np.full(2, np.nan)
         if hand is None:  # built with hand.enabled false (the UI's hand box unticked): nothing servoed
-            return {"truth.hand.error": np.full(6, np.nan), "tasks.hand.error": np.full(6, np.nan),
+            return {**row, "truth.hand.error": np.full(6, np.nan), "tasks.hand.error": np.full(6, np.nan),
                     "tasks.hand.weight": 0.0, "features.hand_marker.visible": False}
         T_d_p = loop.hand_goal(loop.t - loop.dt).actInv(loop.true_hand_placement())
         return {
+            **row,
             "truth.hand.error": np.concatenate([T_d_p.translation, theta_u(T_d_p.rotation)]),
             "tasks.hand.error": hand.error(),
             "tasks.hand.weight": hand.weight * hand.fade,
             "features.hand_marker.visible": bool(hand.visible),
         }
+
+    @staticmethod
+    def gaze_on_wrist(cfg: RunConfig) -> bool:
+        return cfg.gaze.enabled and cfg.hand.enabled and cfg.hand.gaze_on_hand  # as ClosedLoop builds it
 
     @classmethod
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:
@@ -401,10 +410,24 @@ class HandScenario(Scenario):
                         "model": "forward kinematics of the controller's (possibly wrong) model: open loop",
                     }[h.pose_source],
                     "model_error_rad": cfg.model_error.offset_rad if cfg.model_error.enabled else 0.0,
-                }
+                },
+                **cls._gaze_on_wrist_metrics(log, cfg),
             },
             "constraints": {},
         }
+
+    @classmethod
+    def _gaze_on_wrist_metrics(cls, log: dict, cfg: RunConfig) -> dict:
+        """The gaze on the wrist: ‖e‖∞ (normalized) of the feature it servoes, at the end and at
+        worst once the goal has first moved (the arm moving the feature: eye-to-hand)."""
+        if not cls.gaze_on_wrist(cfg) or "tasks.gaze.error" not in log:
+            return {}
+        t, err = log["t"], np.max(np.abs(log["tasks.gaze.error"]), axis=1)
+        later = err[t >= cfg.hand.goals[1].t_s] if len(cfg.hand.goals) > 1 else err[:0]
+        later = later[np.isfinite(later)]
+        return {"gaze": {"enabled": True, "servoes": "the wrist (eye-to-hand)",
+                         "final_error": float(err[-1]) if np.isfinite(err[-1]) else None,
+                         "max_error_after_first_goal_move": float(later.max()) if later.size else None}}
 
     @classmethod
     def success_failures(cls, summary: dict) -> list[str]:

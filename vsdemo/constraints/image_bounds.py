@@ -18,7 +18,7 @@ upper bound with both sides negated. ξ and ξ_off are displacements per control
 normalized image units. Rows keep a fixed count; inactive rows (feature outside the interactive
 zone, lost, or behind the camera: Z ≤ 0) get an infinite bound. Bounds are given in pixels and
 converted with the intrinsics (eq. 28). Every row has a slack (eq. 15): with ``hard`` (the
-default) it is held at 0 and released only for a tick whose QP is infeasible with the bounds
+default) it is held at 0 and released only for a tick whose QP fails with the bounds
 (counted: ``qp.relaxed`` in the log), otherwise it is free at a large weight (a soft bound;
 ``WholeBodyController.add_constraint``). The rows are stored divided by ½Δt²
 (feature accelerations, 1/s²): the same inequality, but slack and task residuals then share

@@ -106,7 +106,7 @@ def fold_settings(cfg: RunConfig, settings: dict) -> RunConfig:
             k, zeta, w = value
             put(CONFIG_SECTION[key[1]], {"kp": k, "damping_ratio": zeta, "weight": w})
     if settings.get("hand") is False and gaze_needs_hand(cfg):
-        put(("gaze",), {"enabled": False})  # it looks at the hand's marker, which goes with the hand
+        put(("gaze",), {"enabled": False})  # it looks at the wrist, which goes with the hand
     return config_from_data(merge(to_plain(cfg), override)) if override else cfg
 
 
@@ -297,7 +297,7 @@ class RealTimeRunner:
             self.settings[name] = on
             part.enabled = on
         elif name == "gaze" and on and gaze_needs_hand(self.scenario_cfg) and self.loop.hand is None:
-            self.notice = "the gaze centres the hand's marker here: tick the hand first"
+            self.notice = "the gaze centres the wrist here: tick the hand first"
         else:
             settings = {**self.settings, name: on}
             if self.build(settings=settings):

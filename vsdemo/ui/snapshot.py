@@ -145,10 +145,7 @@ def fill_camera(loop, s: Snapshot) -> None:
         s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)
     s.image_points = [(float(m.u_px), float(m.v_px), "green", name) for name, m in per.measurements.items()
                       if name != "target" and m is not None and m.detected]
-    bounds = [b for b in (loop.fov, loop.occlusion) if b is not None and b.enabled]
-    if bounds:
-        s.bounds_px = bound_rectangles(loop.camera, bounds[0].safety_px, bounds[0].interactive_px,
-                                       any(bool(np.any(c.active)) for c in bounds))
+    s.bounds_px = bound_rectangles(loop.camera, loop.fov, loop.occlusion)
     if loop.occlusion is not None and loop.occlusion.enabled:
         # the occluder's edge points where the controller's model projects them: in the image,
         # they are about to be pushed out
