@@ -301,8 +301,8 @@ class App:
             self.image = gui.add_image(placeholder_image("starting the simulation..."), label=None,
                                        format="jpeg", jpeg_quality=85)
             legend = ("green circle: the target found by OpenCV; white cross: the desired point s*; "
-                      "rectangles: the image bound's safety and interactive margins; magenta: the wall's "
-                      "edge points as the controller projects them")
+                      "rectangles: the image's edges and the field of view's safety and interactive "
+                      "margins; magenta: the wall's edge points as the controller projects them")
             self.camera_caption = gui.add_markdown(
                 f"<sub>The robot's head camera as the controller sees it (PyBullet CPU renderer, "
                 f"shown x2); {legend}.</sub>")
