@@ -270,3 +270,22 @@ def test_a_move_the_run_ends_too_soon_after_is_not_shown_not_failed():
         assert failures(end_s, [1.0, None]) == [
             f"gaze move 1: convergence not shown: the run ends {end_s - 3.5:.2f} s after the move, "
             "the criterion allows 3.0 s"]
+
+
+def test_a_criterion_the_run_cannot_show_is_not_judged_rather_than_failed():
+    from vsdemo.cli import verdict as line
+    from vsdemo.scenarios import GazeScenario, verdict
+
+    summary = {"scenario": "gaze", "fell": False, "qp_failures": 0, "sim_time_s": 4.5, "complete": True,
+               "tasks": {"gaze": {"time_to_converge_s": [1.0, None], "move_times_s": [0.0, 3.5]}}}
+    summary["success"] = verdict(GazeScenario.success_failures(summary))
+    assert summary["success"]["passed"] is False and summary["success"]["failures"] == []
+    assert summary["success"]["not_shown"] == [
+        "gaze move 1: convergence not shown: the run ends 1.00 s after the move, the criterion allows 3.0 s"]
+    assert line(summary).startswith("success not judged: gaze move 1: convergence not shown")
+    summary["tasks"]["gaze"]["time_to_converge_s"] = [3.4, None]  # and one that failed
+    summary["success"] = verdict(GazeScenario.success_failures(summary))
+    assert line(summary) == ("success FAILED: gaze move 0: converged in 3.40 s (> 3.0 s) (not judged: gaze move 1: "
+                             "convergence not shown: the run ends 1.00 s after the move, the criterion allows 3.0 s)")
+    summary["complete"], summary["stopped_reason"] = False, "interrupted"
+    assert line(summary).startswith("stopped (interrupted), FAILED: gaze move 0")

@@ -56,12 +56,18 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 def verdict(summary: dict) -> str:
-    """A run's verdict in a few words: 'success passed', what failed, or how it stopped."""
-    failures = "; ".join(summary["success"]["failures"])
+    """A run's verdict in a few words: 'success passed', what failed, what the run cannot show
+    ('not judged'), or how it stopped."""
+    success = summary["success"]
+    failures, not_shown = "; ".join(success["failures"]), "; ".join(success.get("not_shown", []))
+    if failures:
+        words = f"FAILED: {failures}" + (f" (not judged: {not_shown})" if not_shown else "")
+    else:
+        words = f"not judged: {not_shown}" if not_shown else "passed"
     if summary["complete"]:
-        return "success " + (f"FAILED: {failures}" if failures else "passed")
+        return f"success {words}"
     # a partial run is not judged as passed
-    return f"stopped ({summary['stopped_reason']})" + (f", FAILED: {failures}" if failures else "")
+    return f"stopped ({summary['stopped_reason']})" + ("" if words == "passed" else f", {words}")
 
 
 def _results_command(argv: list[str]) -> int:

@@ -21,7 +21,7 @@ import numpy as np
 from .config import ConfigError, RunConfig, load_run_config
 from .loop import ClosedLoop
 from .record import Recorder, balance_metrics, write_config, write_json_atomic
-from .scenarios import make_scenario, scenario_class
+from .scenarios import make_scenario, scenario_class, verdict
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # end a headless run cleanly at the next tick
 
@@ -154,8 +154,7 @@ class RecordedRun:
             **_timing_fields(loop),
         }
         summary = summarize(cfg, log, run)
-        failures = self.scenario.success_failures(summary) if log else ["nothing recorded"]
-        summary["success"] = {"passed": not failures, "failures": failures}
+        summary["success"] = verdict(self.scenario.success_failures(summary) if log else ["nothing recorded"])
         out = self.out_dir
         if out is not None:
             if cfg is not loop.cfg:
@@ -248,8 +247,7 @@ def report(run_dir: Path) -> dict:
         if len(fell):
             run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown: no summary.json"
     summary = summarize(cfg, log, run)
-    failures = scenario_class(cfg).success_failures(summary)
-    summary["success"] = {"passed": not failures, "failures": failures}
+    summary["success"] = verdict(scenario_class(cfg).success_failures(summary))
     write_json_atomic(old_path, summary)
     scenario_class(cfg).plots(log, cfg, run_dir)
     return summary

@@ -22,7 +22,9 @@
                                lockstep 30 or 35 ms, the 5 ms ticks since the previous frame)
     tasks.<task>.*      per-task metrics (added by the visual tasks)
     constraints.<name>.* per-constraint metrics (added by the visibility constraints)
-    success             {passed: bool, failures: [str]}: the scenario's own success criteria
+    success             {passed: bool, failures: [str], not_shown: [str]}: the scenario's own success
+                               criteria; not_shown: those the run cannot show (too short after a
+                               move): neither met nor failed, so not passed either
 
 Other outputs in the folder: ``config.yaml`` (the full resolved config), ``log/`` (the time series,
 chunked NPZ: vsdemo/logger.py documents the columns), the figures (``fig2_image_error.png``,

@@ -28,6 +28,19 @@ from .plots import plot_balance, plot_image_error, plot_pose_error, plot_visibil
 CONVERGED_HOLD_S = 0.5  # converged: below the threshold for this long
 
 
+class NotShown(str):
+    """A criterion the run cannot show (too short after a move, say): it is not judged, neither
+    passed nor failed. ``success_failures`` lists these among the failures; :func:`verdict`
+    sorts them out."""
+
+
+def verdict(failures: list[str]) -> dict:
+    """summary.json's ``success``: passed only when every criterion was shown and met."""
+    failed = [str(f) for f in failures if not isinstance(f, NotShown)]
+    not_shown = [str(f) for f in failures if isinstance(f, NotShown)]
+    return {"passed": not failures, "failures": failed, "not_shown": not_shown}
+
+
 def time_to_converge(t: np.ndarray, err: np.ndarray, t_move: float, t_end: float,
                      threshold: float, hold_s: float = CONVERGED_HOLD_S) -> float | None:
     """First time after ``t_move`` (relative to it) from which ``err`` < threshold for ``hold_s``
@@ -131,8 +144,8 @@ class Scenario:
         for i, (tc, t_event) in enumerate(zip(times, events)):
             window_s = (events[i + 1] if i + 1 < len(events) else summary["sim_time_s"]) - t_event
             if tc is None and i == len(times) - 1 and cls.too_soon_to_tell(window_s):
-                failures.append(f"{task} {event} {i}: convergence not shown: the run ends {window_s:.2f} s after "
-                                f"the {event}, the criterion allows {limit} s")
+                failures.append(NotShown(f"{task} {event} {i}: convergence not shown: the run ends {window_s:.2f} s "
+                                         f"after the {event}, the criterion allows {limit} s"))
             elif tc is None:
                 failures.append(f"{task} {event} {i}: never converged (in the {window_s:.2f} s until "
                                 f"{'the next ' + event if i + 1 < len(events) else 'the end'})")
@@ -328,15 +341,15 @@ class VisibilityScenario(GazeScenario):
             if times[-1] is None:
                 left = end - moves[-1]
                 if cls.too_soon_to_tell(left):
-                    return [f"gaze settling not shown: the run ends {left:.2f} s after the last move"]
+                    return [NotShown(f"gaze settling not shown: the run ends {left:.2f} s after the last move")]
                 return [f"gaze never converged after the move at {moves[-1]:.2f} s"]
             left = end - (moves[-1] + times[-1])
             if left < 2.0:  # the last 2 s still hold the transient
-                return [f"gaze settling not shown: the run ends {left:.2f} s after the convergence on the "
-                        "last move, the criterion needs the last 2 s"]
+                return [NotShown(f"gaze settling not shown: the run ends {left:.2f} s after the convergence on "
+                                 "the last move, the criterion needs the last 2 s")]
         settle = gaze["error_range_last_2s"]
         if settle is None:
-            return ["gaze settling not shown: the target was out of sight over the last 2 s"]
+            return [NotShown("gaze settling not shown: the target was out of sight over the last 2 s")]
         if not settle < 0.01:
             return [f"gaze did not settle: error range {settle:.3g} over the last 2 s"]
         return []
