@@ -128,6 +128,7 @@ def test_rerun_from_saved_config_reproduces_the_summary(tmp_path):
     assert app("report", str(first)).returncode == 0
     again = json.loads((first / "summary.json").read_text())
     assert again["complete"] and again["success"] == before["success"] and before["success"]["passed"]
+    assert again["tick_ms"]["median"] == pytest.approx(before["tick_ms"]["median"], rel=0.05)  # from the log
 
 
 def test_report_without_summary_tells_a_fall_from_the_log(tmp_path):

@@ -246,6 +246,8 @@ def report(run_dir: Path) -> dict:
         run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else "unknown: no summary.json"
         if len(fell):
             run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown: no summary.json"
+        tick = log["tick_ms"]  # the controller tick is logged (its split and the wall time are not)
+        run["tick_ms"] = {"median": float(np.median(tick)), "p99": float(np.percentile(tick, 99))}
     summary = summarize(cfg, log, run)
     summary["success"] = verdict(scenario_class(cfg).success_failures(summary))
     write_json_atomic(old_path, summary)
