@@ -38,7 +38,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--headless", action="store_true", help="run a scenario without UI and record it")
     p.add_argument("--scenario", help="scenario name (see --list-scenarios)")
     p.add_argument("--list-scenarios", action="store_true", help="print the scenarios and exit")
-    p.add_argument("--config", type=Path, help="a config.yaml to start from (e.g. a recorded run's); a --scenario and --set apply on top")
+    p.add_argument("--config", type=Path,
+                   help="a config.yaml to start from (e.g. a recorded run's); a --scenario and --set apply on top")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a config field, e.g. --set controller.com.kp=30 (repeatable)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides duration_s)")
