@@ -193,6 +193,11 @@ class ClosedLoop:
     def target_hidden(self, t: float) -> bool:
         return any(t0 <= t < t1 for t0, t1 in self.cfg.target.hidden_intervals_s)
 
+    @property
+    def gaze_on_wrist(self) -> bool:
+        """The gaze servoes the wrist's image point (eye-to-hand), not the target."""
+        return self.gaze is not None and self.gaze.point_frame_id is not None
+
     def hand_goal(self, t: float) -> pin.SE3:
         """The goal frame d of the hand task at time t: the last goal whose t_s has passed (before
         a scenario's first goal, the hand's start pose, inserted at t = 0)."""
@@ -292,7 +297,7 @@ class ClosedLoop:
             valid = np.array([p.recent(self.t, FOV_HOLD_LOST_S) for p in points])
             self.fov.set_points(*(np.array([getattr(p, a) for p in points]) for a in ("x", "y", "Z")), valid)
         if self.gaze is not None:
-            if self.hand is not None and self.cfg.hand.gaze_on_hand:
+            if self.gaze_on_wrist:
                 self.gaze.set_feature(_point_in_camera(T_world_camera_model, hand_pose))
             else:
                 self.gaze.set_feature(self.perception.target)

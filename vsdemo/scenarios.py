@@ -380,9 +380,8 @@ class HandScenario(Scenario):
         loop = self.loop
         hand = loop.hand
         row = {}
-        if self.gaze_on_wrist(loop.cfg):  # the servoed feature's error (the image's wrist, eye-to-hand)
-            gaze = loop.gaze
-            row["tasks.gaze.error"] = gaze.error() if gaze is not None and gaze.visible else np.full(2, np.nan)
+        if loop.gaze_on_wrist:  # the servoed feature's error (the image's wrist, eye-to-hand)
+            row["tasks.gaze.error"] = loop.gaze.error() if loop.gaze.visible else np.full(2, np.nan)
         if hand is None:  # built with hand.enabled false (the UI's hand box unticked): nothing servoed
             return {**row, "truth.hand.error": np.full(6, np.nan), "tasks.hand.error": np.full(6, np.nan),
                     "tasks.hand.weight": 0.0, "features.hand_marker.visible": False}
@@ -394,10 +393,6 @@ class HandScenario(Scenario):
             "tasks.hand.weight": hand.weight * hand.fade,
             "features.hand_marker.visible": bool(hand.visible),
         }
-
-    @staticmethod
-    def gaze_on_wrist(cfg: RunConfig) -> bool:
-        return cfg.gaze.enabled and cfg.hand.enabled and cfg.hand.gaze_on_hand  # as ClosedLoop builds it
 
     @classmethod
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:
@@ -433,7 +428,7 @@ class HandScenario(Scenario):
     def _gaze_on_wrist_metrics(cls, log: dict, cfg: RunConfig) -> dict:
         """The gaze on the wrist: ‖e‖∞ (normalized) of the feature it servoes, at the end and at
         worst once the goal has first moved (the arm moving the feature: eye-to-hand)."""
-        if not cls.gaze_on_wrist(cfg) or "tasks.gaze.error" not in log:
+        if "tasks.gaze.error" not in log:  # logged only with the gaze on the wrist
             return {}
         t, err = log["t"], np.max(np.abs(log["tasks.gaze.error"]), axis=1)
         later = err[t >= cfg.hand.goals[1].t_s] if len(cfg.hand.goals) > 1 else err[:0]

@@ -172,7 +172,7 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     e = g.error()
     s.gaze_error_px = (float(e[0] * loop.camera.fx), float(e[1] * loop.camera.fy))
     norm, below = float(np.max(np.abs(e))), loop.cfg.gaze.converged_below
-    if loop.hand is not None and loop.cfg.hand.gaze_on_hand:  # it follows the moving hand, not the target
+    if loop.gaze_on_wrist:  # it follows the moving hand, not the target
         s.gaze_state = "converged" if norm < below else "converging"
     else:
         s.gaze_state = watch.state(loop.t, norm, below)
