@@ -31,6 +31,10 @@ def test_without_fov_the_same_script_pushes_the_landmark_out():
     s = fov(False)
     assert not s["fell"]
     assert s["constraints"]["fov"]["max_violation_px"] > 5.0
+    # judged all the same (the landmark is there to be kept in view): the ablation fails
+    assert not s["success"]["passed"]
+    assert any(f.startswith("fov: a feature went") and "the constraint was off" in f for f in s["success"]["failures"])
+    assert fov(True)["success"]["passed"], fov(True)["success"]
 
 
 def test_gaze_occlusion_keeps_the_wall_out_by_leaning():
@@ -50,6 +54,10 @@ def test_without_the_occlusion_constraint_the_wall_enters_the_image():
     s = occlusion("occlusion.enabled=false")
     assert not s["fell"]
     assert s["constraints"]["occlusion"]["max_violation_px"] > 5.0
+    assert not s["success"]["passed"]  # the wall is there to be kept out: judged, and failed
+    assert any(f.startswith("occlusion: a feature went") and "the constraint was off" in f
+               for f in s["success"]["failures"])
+    assert occlusion()["success"]["passed"], occlusion()["success"]
 
 
 def test_self_collision_pairs_stay_apart():

@@ -44,6 +44,11 @@ def _point_in_camera(T_world_camera: pin.SE3, T_world_point: pin.SE3 | None) -> 
     return PointEstimate(X / Z, Y / Z, Z, visible=True)
 
 
+def fov_features(cfg: RunConfig) -> list[str]:
+    """The features the field of view keeps in the image, in row order."""
+    return [n for n, on in (("target", cfg.target.enabled), ("landmark", cfg.landmark.enabled)) if on]
+
+
 def hand_goal_pose(position_m, rpy_rad) -> pin.SE3:
     """The PBVS goal frame d of a config goal (hand.goals: position, roll-pitch-yaw)."""
     return pin.SE3(pin.rpy.rpyToMatrix(*rpy_rad), np.array(position_m, dtype=float))
@@ -158,8 +163,7 @@ class ClosedLoop:
             self.wall_body = self.sim.add_box(w.center_m, w.half_extents_m, WALL_RGBA)
             s = np.linspace(0.0, 1.0, w.edge_points)[:, None]
             self.wall_points_world = (1 - s) * np.asarray(w.edge_start_m) + s * np.asarray(w.edge_end_m)
-        # The features the field of view keeps in the image, in row order.
-        self.fov_features = [n for n, on in (("target", cfg.target.enabled), ("landmark", cfg.landmark.enabled)) if on]
+        self.fov_features = fov_features(cfg)
         self.fov: FieldOfView | None = None
         self.occlusion: OcclusionAvoidance | None = None
         qdd = self.controller.qdd_cols

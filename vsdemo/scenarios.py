@@ -21,7 +21,7 @@ import pinocchio as pin
 from .camera import PinholeCamera, points_in_camera
 from .config import ConfigError, RunConfig
 from .features import theta_u
-from .loop import ClosedLoop
+from .loop import ClosedLoop, fov_features
 from .plots import plot_balance, plot_image_error, plot_pose_error, plot_visibility
 
 
@@ -300,6 +300,7 @@ class VisibilityScenario(GazeScenario):
         if "truth.fov.inside_px" in log and log["truth.fov.inside_px"].size:
             inside = log["truth.fov.inside_px"]
             constraints["fov"] = cls._constraint_metrics(log, "fov", cfg.fov.enabled, -inside, inside)
+            constraints["fov"]["features"] = fov_features(cfg)
         if "truth.occlusion.inside_px" in log:
             inside = log["truth.occlusion.inside_px"]
             c = cls._constraint_metrics(log, "occlusion", cfg.occlusion.enabled, inside, -inside)
@@ -316,16 +317,22 @@ class VisibilityScenario(GazeScenario):
 
     @classmethod
     def success_failures(cls, summary: dict) -> list[str]:
-        """Balance, then the visibility criteria: no enabled bound crossed (true projection), the
-        target never covered by the wall after the first convergence, the gaze settled."""
+        """Balance, then the visibility criteria: no bound crossed (true projection), the target
+        never covered by the wall after the first convergence, the gaze settled. A bound is judged
+        with its constraint switched off too, where the scene has what it is for (a wall to keep
+        out, a landmark to keep in), as the self-collision scenario's: the run that leaves the
+        constraint out shows what it does, and fails."""
         failures = cls.balance_failures(summary)
         for name, c in summary["constraints"].items():
-            if c["enabled"] and c["max_violation_px"] > 0:
-                failures.append(f"{name}: a feature went {c['max_violation_px']:.1f} px past its bound")
-        occlusion = summary["constraints"].get("occlusion")
-        if occlusion and occlusion["enabled"] and occlusion["occluded_frames_after_first_convergence"]:
-            failures.append(f"occlusion: target covered in {occlusion['occluded_frames_after_first_convergence']} frames")
-        if occlusion:  # (in fov the gaze is meant to be held back)
+            if not (c["enabled"] or name == "occlusion" or "landmark" in c.get("features", ())):
+                continue  # the field of view off, and no landmark there to be kept in view
+            off = "" if c["enabled"] else f" (the constraint was off: {name}.enabled false)"
+            if c["max_violation_px"] > 0:
+                failures.append(f"{name}: a feature went {c['max_violation_px']:.1f} px past its bound{off}")
+            covered = c.get("occluded_frames_after_first_convergence")
+            if covered:
+                failures.append(f"occlusion: target covered in {covered} frames{off}")
+        if "occlusion" in summary["constraints"]:  # (in fov the gaze is meant to be held back)
             failures += cls.settling_failures(summary)
         return failures
 
