@@ -108,7 +108,11 @@ def test_help_names_the_results_commands():
 def test_list_scenarios():
     r = run_app("--list-scenarios")
     assert r.returncode == 0
-    assert {"stand", "push"} <= set(r.stdout.split())
+    names = [line.split()[0] for line in r.stdout.splitlines() if not line.startswith(" ")]
+    assert names == sorted(names) and {"stand", "push", "gaze_occlusion", "fov"} <= set(names)
+    # each with the first sentence of its config file's header ("Sec. III" does not end one)
+    assert re.search(r"^stand +stand still in half-sitting", r.stdout, re.M)
+    assert re.search(r"^fov +\(paper Sec\. III, eq\. 23\): the gaze follows", r.stdout, re.M)
 
 
 def test_headless_run_writes_summary(tmp_path):

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
-from .config import ConfigError, available_scenarios, load_robot_config, load_run_config
+from .config import ConfigError, available_scenarios, load_robot_config, load_run_config, scenario_description
 from .record import OutputDirError, prepare_output_dir, refuse_non_folder
 
 EXIT_USAGE = 2
@@ -108,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     if args.list_scenarios:
-        for name in available_scenarios():
-            print(name)
+        names = available_scenarios()
+        width = max(map(len, names)) + 2
+        for name in names:
+            lines = textwrap.wrap(scenario_description(name), 100 - width) or [""]
+            print(f"{name:<{width}}{lines[0]}", *(f"{'':<{width}}{line}" for line in lines[1:]), sep="\n")
         return 0
     headless_only = [flag for flag, given in (("--out", args.out is not None), ("--overwrite", args.overwrite),
                                               ("--video", args.video), ("--duration", args.duration is not None),

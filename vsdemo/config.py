@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from pathlib import Path
@@ -533,6 +534,21 @@ def _check_relations(cfg: RunConfig) -> None:
 
 def available_scenarios() -> list[str]:
     return sorted(p.stem for p in (CONFIG_DIR / "scenarios").glob("*.yaml"))
+
+
+def scenario_description(name: str) -> str:
+    """The first sentence of the scenario file's header comment, its leading name left out."""
+    lines = []
+    for line in (CONFIG_DIR / "scenarios" / f"{name}.yaml").read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    text = " ".join(lines).removeprefix(name).lstrip(" :")
+    end = _SENTENCE_END.search(text)
+    return text if end is None else text[:end.start() + 1]
+
+
+_SENTENCE_END = re.compile(r"(?<!\bSec)(?<!\bFig)(?<!\beq)(?<!\be\.g)(?<!\bi\.e)\.\s")  # not "Sec. III"
 
 
 def resolve_run_data(

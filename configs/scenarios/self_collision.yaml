@@ -1,4 +1,4 @@
-# self_collision (issue: Sec. IV "self-collision avoidance" as a hard constraint): a hand task
+# self_collision (paper Sec. IV, "self-collision avoidance" as a hard constraint): a hand task
 # pulls the right wrist to a goal scripted INSIDE the torso; the velocity dampers on the listed
 # body pairs (robot config self_collision_pairs) stop the arm at the safety distance; the QP then
 # twists the torso (the waist joints) out of the hand's way, as a whole-body controller may: the
