@@ -220,9 +220,6 @@ class App:
     """The scene, the GUI and the streaming thread of one viser server."""
 
     def __init__(self, server, backend, cfg: RunConfig):
-        import viser
-        import yourdfpy
-
         from ..robot import load_robot
 
         self.server = server
@@ -234,6 +231,31 @@ class App:
         self.joint_names = list(robot.joint_names)
         self.camera_fov_y = 2.0 * math.atan(math.tan(robot.cfg.camera_horizontal_fov_rad / 2) * 3 / 4)
 
+        self._setup_view(server)
+        self._add_scene(server, robot, cfg)
+        self._add_camera_panel(server.gui)
+        self._add_controls(server.gui, cfg)
+        self._gains: dict[str, tuple[float, float, float]] = self._config_gains(cfg)
+        self._suppress_gain_events = False
+        self._show_gains()
+        self._paused = False
+        self._last_scene_seq = -1
+        self._last_frame = -1
+        self._last_status = 0.0
+        self._last_image_t = 0.0
+        self._shown_scenario = cfg.scenario
+        self._shown_build = -1
+        self._object_handles: list = []
+        self._stop = threading.Event()
+        self.scene_update_s: deque[float] = deque(maxlen=300)
+        self.updates = {"scene": 0, "image": 0, "status": 0}  # counts (rates for tests/measurements)
+        self._thread = threading.Thread(target=self._stream, name="vsdemo-stream", daemon=True)
+
+    # ------------------------------------------------------------------ set-up (from __init__)
+
+    @staticmethod
+    def _setup_view(server) -> None:
+        """Lights, the initial viewpoint and the GUI theme."""
         scene, gui = server.scene, server.gui
         scene.configure_environment_map(hdri=None)  # the HDRI freezes software WebGL for seconds
         # Without the environment map only the directional lights remain: faces turned away from
@@ -249,7 +271,11 @@ class App:
                             brand_color=(200, 60, 40),
                             titlebar_content=None)
 
-        # ---------------------------------------------------------------- scene
+    def _add_scene(self, server, robot, cfg: RunConfig) -> None:
+        """The floor, the robot's meshes, the marker and hand-goal gizmos and the overlays."""
+        import yourdfpy
+
+        scene = server.scene
         scene.add_box("/floor", dimensions=(8.0, 8.0, 0.02), color=(188, 190, 196), position=(0, 0, -0.0105),
                       cast_shadow=False, receive_shadow=True)
         scene.add_grid("/floor_grid", width=8.0, height=8.0, cell_size=0.25, section_size=1.0,
@@ -295,7 +321,10 @@ class App:
         self.gaze_line = scene.add_line_segments("/gaze_line", np.zeros((1, 2, 3)), (230, 20, 20),
                                                  thickness=2.0, thickness_units="screen", visible=False)
 
-        # ---------------------------------------------------------------- left panel: camera, plot, status
+    def _add_camera_panel(self, gui) -> None:
+        """Left panel: the robot's camera image, the status line and the error plots."""
+        import viser
+
         panel = gui.add_panel()
         with panel.add_tab("Robot camera", viser.Icon.CAMERA):
             self.image = gui.add_image(placeholder_image("starting the simulation..."), label=None,
@@ -320,7 +349,10 @@ class App:
         gui.main_panel.dock_right()  # the 3D view gets the space between the two panels
         gui.main_panel.set_width(380)
 
-        # ---------------------------------------------------------------- right panel: controls
+    def _add_controls(self, gui, cfg: RunConfig) -> None:
+        """Right panel: run buttons, task/constraint toggles and gains, push, display options."""
+        import viser
+
         gui.add_markdown("#### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "
                          "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
         self.alert = gui.add_markdown("")
@@ -377,22 +409,6 @@ class App:
                 hint="Shadow maps: cheap with a GPU; a browser drawing in software redraws the view "
                      "about half as often with them")
             self._shadows_shown = SHADOWS
-
-        self._gains: dict[str, tuple[float, float, float]] = self._config_gains(cfg)
-        self._suppress_gain_events = False
-        self._show_gains()
-        self._paused = False
-        self._last_scene_seq = -1
-        self._last_frame = -1
-        self._last_status = 0.0
-        self._last_image_t = 0.0
-        self._shown_scenario = cfg.scenario
-        self._shown_build = -1
-        self._object_handles: list = []
-        self._stop = threading.Event()
-        self.scene_update_s: deque[float] = deque(maxlen=300)
-        self.updates = {"scene": 0, "image": 0, "status": 0}  # counts (rates for tests/measurements)
-        self._thread = threading.Thread(target=self._stream, name="vsdemo-stream", daemon=True)
 
     # ------------------------------------------------------------------ callbacks (write commands only)
 
