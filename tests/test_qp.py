@@ -226,6 +226,38 @@ def test_daqp_duals_certify_the_controller_qp(robot):
     assert np.count_nonzero(solution.duals) >= 18  # the equality rows at least
 
 
+def test_the_benchmark_floors_reduced_qp_has_the_same_optimum(robot):
+    """vsdemo/bench_floor.py times DAQP on the controller's QP with its equality rows
+    eliminated: that reduced QP must be the same problem (same optimum, equalities met)."""
+    from vsdemo.bench_floor import reduced_qp
+
+    ctrl, q0 = make_controller(robot, "controller.self_collision.enabled=false")
+    q, v = perturbed_state(robot, q0, 7)
+    ctrl.update_model(q, v)
+    p = ctrl.build_problem()
+    x_full = ctrl.solver.solve(p).x
+    H, g, A, upper, lower, recover, dependent = reduced_qp(p)
+    assert H.shape == (p.n - 18, p.n - 18)  # dynamics (6) and both feet (12) eliminated
+    import daqp
+
+    z, _, exitflag, _ = daqp.solve(H, g, A, upper, lower, np.zeros(len(upper), dtype=np.int32))
+    assert exitflag == 1
+    x = recover(z)
+    eq = p.is_equality
+    np.testing.assert_allclose(p.A[eq] @ x, p.l[eq], atol=1e-9)
+    assert p.violation(x) < 1e-8
+    np.testing.assert_allclose(x[:robot.nv], x_full[:robot.nv], atol=1e-7)  # q̈ [rad/s²]
+    # a bound on an eliminated variable (a leg joint's q̈) that binds: it became a row, and holds
+    joint = next(int(j) for j in dependent if j >= 6)
+    p.ub[joint] = x_full[joint] - 0.5
+    x_full = ctrl.solver.solve(p).x
+    H, g, A, upper, lower, recover, _ = reduced_qp(p)
+    z, _, exitflag, _ = daqp.solve(H, g, A, upper, lower, np.zeros(len(upper), dtype=np.int32))
+    x = recover(z)
+    assert exitflag == 1 and abs(x[joint] - p.ub[joint]) < 1e-9
+    np.testing.assert_allclose(x[:robot.nv], x_full[:robot.nv], atol=1e-7)
+
+
 def test_daqp_eliminates_trailing_fixed_variables_exactly():
     """x = [a, b, s] with s fixed by its bounds (lb = ub, a hard slack): DAQP gets the problem
     on (a, b) only; the answer equals the one with s held by an equality row instead."""

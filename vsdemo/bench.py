@@ -292,6 +292,10 @@ def main(argv=None) -> int:
                     print(f"  {label:<17} median {r[key]['median']:.3f} ms   p99 {r[key]['p99']:.3f} ms")
             if not r.get("tsid_daqp_ms"):
                 print(f"  TSID (DAQP)       {r['tsid_daqp']}")
+            f = r["floor_split_ms"]
+            print(f"  floor of a Python tick (vsdemo/bench_floor.py) median {r['floor_ms']['median']:.3f} ms, "
+                  f"{r['floor_ratio_vs_tsid']:.2f} x TSID: pinocchio's calls {f['pinocchio']['median']:.3f} + "
+                  f"DAQP on the reduced QP {f['daqp_reduced_qp']['median']:.3f} ms")
     if "ui" in sections:
         from .bench_ui import bench_ui, print_ui
 

@@ -12,7 +12,9 @@ replays it, state by state and interleaved in one process, through
 - TSID: ``InverseDynamicsFormulationAccForce`` with the same tasks: ``computeProblemData`` +
   ``SolverHQuadProgFast.solve`` (eiquadprog-fast, TSID's default) + accelerations and torques;
 - TSID with DAQP, when the tsid build has a DAQP solver (tsid 1.10.0 has none; see
-  ``benchmarks/build_tsid.sh``).
+  ``benchmarks/build_tsid.sh``);
+- the FLOOR of a Python tick (:mod:`vsdemo.bench_floor`): the pinocchio calls the task set needs
+  and DAQP on ours' QP of the same tick with its equalities eliminated, nothing else.
 
 Task set on both sides (weights as in configs/default.yaml; kd = 2 ζ √kp, ζ = 1):
 CoM (kp 20, w 1000), base orientation (kp 20, w 300; TSID: an SE3 task on base_link masked to
@@ -61,6 +63,7 @@ import numpy as np
 import pinocchio as pin
 
 from .bench import _stats_ms
+from .bench_floor import FloorTick
 from .config import damping_from_ratio, load_run_config
 from .controller import WholeBodyController
 from .loop import ClosedLoop
@@ -307,8 +310,9 @@ def _tsid_version(tsid) -> str:
     return getattr(tsid, "__version__", "unknown")
 
 
-def _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff) -> None:
-    """Each state through each of ours, then each TSID variant (interleaved: same machine noise)."""
+def _replay(states, dt, ours_runs, floor, tsid_runs, times, failures, qdd_diff) -> None:
+    """Each state through each of ours, the floor (on the first of ours' QP), then each TSID
+    variant (interleaved: same machine noise)."""
     for i, (q, v) in enumerate(states):
         record = i >= WARMUP_TICKS
         t = i * dt
@@ -326,6 +330,14 @@ def _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff) -> None
                 times[key + "_assembly"].append(timing.assembly_s)
                 times[key + "_solve"].append(timing.solve_s)
                 failures[key] += not command.ok
+        pinocchio_s = floor.pinocchio_calls(q, v)
+        daqp_s, x = floor.solve_reduced(ours_runs[0][1].last_problem)
+        if record:
+            times["floor"].append(pinocchio_s + daqp_s)
+            times["floor_pinocchio"].append(pinocchio_s)
+            times["floor_daqp"].append(daqp_s)
+            if reference.ok:
+                qdd_diff["floor"].append(float(np.max(np.abs(reference.qdd - x[:len(reference.qdd)]))))
         for key, formulation, solver in tsid_runs:
             data_s, solve_s, qdd = formulation.tick(solver, t, q, v)
             if not record:
@@ -337,7 +349,7 @@ def _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff) -> None
             times[key + "_data"].append(data_s)
             times[key + "_solve"].append(solve_s)
             if key == "tsid" and reference.ok:
-                qdd_diff.append(float(np.max(np.abs(reference.qdd - qdd))))
+                qdd_diff["tsid"].append(float(np.max(np.abs(reference.qdd - qdd))))
 
 
 def compare_with_tsid(n_ticks: int = 2000) -> dict:
@@ -345,7 +357,8 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
 
     Returns {"ours_ms": {median, p99}, "tsid_ms": {...}, "ratio_vs_tsid": ours median / TSID
     median, the splits, TSID without limits, TSID+DAQP when the build has it, ours with the
-    default stand config (self-collision on), problem sizes, failures, and |q̈_ours − q̈_tsid|}.
+    default stand config (self-collision on), the floor of a Python tick and its ratio to TSID,
+    problem sizes, failures, and |q̈_ours − q̈_tsid|}.
     Raises ImportError (one line) when tsid is not importable.
     """
     tsid = import_tsid()
@@ -368,10 +381,16 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
     for key, _, _ in tsid_runs:
         for part in ("", "_data", "_solve"):
             times[key + part] = []
+    floor = FloorTick(robot, robot.frame_id(WRIST_FRAME), goal)
+    for part in ("", "_pinocchio", "_daqp"):
+        times["floor" + part] = []
     failures = {key: 0 for key, *_ in ours_runs + tsid_runs}
-    qdd_diff: list[float] = []
+    qdd_diff: dict[str, list[float]] = {"tsid": [], "floor": []}
     with single_threaded() as threads:
-        _replay(states, dt, ours_runs, tsid_runs, times, failures, qdd_diff)
+        _replay(states, dt, ours_runs, floor, tsid_runs, times, failures, qdd_diff)
+
+    def largest(diffs):
+        return {"median": float(np.median(diffs)) if diffs else None, "max": float(np.max(diffs)) if diffs else None}
 
     def split(key, parts):
         return {name: _stats_ms(times[f"{key}_{part}"]) for name, part in parts}
@@ -393,10 +412,11 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
         "ours_with_self_collision_split_ms": split("ours_with_self_collision", ours_parts),
         "threads": threads,
         "failures": failures,
-        "qdd_diff_vs_tsid": {
-            "median": float(np.median(qdd_diff)) if qdd_diff else None,
-            "max": float(np.max(qdd_diff)) if qdd_diff else None,
-        },
+        "qdd_diff_vs_tsid": largest(qdd_diff["tsid"]),
+        # the floor of a Python tick (vsdemo/bench_floor.py): pinocchio's calls + DAQP, reduced QP
+        "floor_ms": _stats_ms(times["floor"]),
+        "floor_split_ms": {"pinocchio": _stats_ms(times["floor_pinocchio"]), "daqp_reduced_qp": _stats_ms(times["floor_daqp"])},
+        "floor_qdd_diff_vs_ours": largest(qdd_diff["floor"]),  # the reduced QP is the same problem
         "problem_sizes": {
             "ours": {"variables": p.n, "equalities": int(p.is_equality.sum()),
                      "inequality_rows_two_sided": int((~p.is_equality).sum()), "simple_bounds": p.n},
@@ -408,6 +428,7 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
     }
     tsid_median = result["tsid_ms"]["median"]
     result["ratio_vs_tsid"] = result["ours_ms"]["median"] / tsid_median if tsid_median else None
+    result["floor_ratio_vs_tsid"] = result["floor_ms"]["median"] / tsid_median if tsid_median else None
     return result
 
 
