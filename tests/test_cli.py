@@ -30,7 +30,7 @@ BAD_INPUTS = [
     (["--headless", "--set", "push.force_N=[1, 2]", "--out", "{tmp}/o"], "push.force_N: must be a list of 3 values"),
     (["--headless", "--set", "controller.joint_limits.safety_fraction=0.2", "--out", "{tmp}/o"],
      "safety_fraction: must be < interactive_fraction"),
-    (["--headless", "--set", "noequals", "--out", "{tmp}/o"], "expected FIELD=VALUE"),
+    (["--headless", "--set", "noequals", "--out", "{tmp}/o"], "expected FIELD=VALUE, FIELD like controller.com.kp"),
     (["--headless", "--config", "{tmp}/missing.yaml", "--out", "{tmp}/o"], "no such config file"),
     (["--headless", "--scenario", "stand"], "--headless needs --out DIR"),
     (["--headless", "--duration", "-3", "--out", "{tmp}/o"], "duration_s: must be in (0.0, 86400.0]"),
@@ -59,6 +59,12 @@ BAD_INPUTS = [
       "hand.goals=[{t_s: 4, position_m: [0.4, -0.2, 1], rpy_rad: [0, 0, 0]}, "
       "{t_s: 0, position_m: [0.4, -0.2, 1], rpy_rad: [0, 0, 0]}]", "--out", "{tmp}/o"],
      "hand.goals[1].t_s: goals must be in time order, got 0.0 after 4.0"),
+    (["--headless", "--scenario", "gaze", "--set", "scenario=stand", "--out", "{tmp}/o"],
+     "--set scenario: choose a scenario with --scenario NAME"),
+    (["--headless", "--scenario", "push", "--set", "push.force_N=[0, 1e30, 0]", "--out", "{tmp}/o"],
+     "push.force_N: its norm must be at most 300 N, got 1e+30"),
+    (["--list-scenarios", "--headless"], "--list-scenarios: takes no other option"),
+    (["--headless", "--out", ""], "argument --out: an empty path (to record here, say --out .)"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]

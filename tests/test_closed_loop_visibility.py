@@ -60,6 +60,15 @@ def test_without_the_occlusion_constraint_the_wall_enters_the_image():
     assert occlusion()["success"]["passed"], occlusion()["success"]
 
 
+def test_gaze_occlusion_without_a_target_runs_and_fails_on_its_task():
+    """Nothing to cover, nothing to gaze at: the run completes (the occlusion metrics without a
+    target used to raise) and is judged failed, the gaze task being off."""
+    s = occlusion("target.enabled=false", "gaze.enabled=false", "duration_s=1.0")
+    assert s["complete"] and not s["fell"]
+    assert s["constraints"]["occlusion"]["occluded_frames"] == 0
+    assert "gaze: the task was off (gaze.enabled: false), its criteria cannot be met" in s["success"]["failures"]
+
+
 def test_self_collision_pairs_stay_apart():
     s = run_scenario("self_collision", "torque", 6.0)
     assert s["complete"] and not s["fell"] and s["qp_failures"] == 0

@@ -162,6 +162,9 @@ def test_read_log_errors_and_temp_files(tmp_path):
     assert read_log(tmp_path)["x"].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
     with pytest.raises(FileExistsError, match="already holds 3 log chunk"):
         ChunkedLogWriter(tmp_path)
+    (tmp_path / chunk_name(2)).write_text("not a log\n")  # damaged by hand: named as what it is
+    with pytest.raises(ValueError, match="chunk_000002.npz is unreadable: not an NPZ .zip. archive, truncated or corrupt$"):
+        read_log(tmp_path)
     (tmp_path / chunk_name(1)).unlink()
     with pytest.raises(ValueError, match="chunk_000001.npz is missing"):
         read_log(tmp_path)

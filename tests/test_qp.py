@@ -247,15 +247,22 @@ def test_the_benchmark_floors_reduced_qp_has_the_same_optimum(robot):
     np.testing.assert_allclose(p.A[eq] @ x, p.l[eq], atol=1e-9)
     assert p.violation(x) < 1e-8
     np.testing.assert_allclose(x[:robot.nv], x_full[:robot.nv], atol=1e-7)  # q̈ [rad/s²]
-    # a bound on an eliminated variable (a leg joint's q̈) that binds: it became a row, and holds
+    # Upper bounds that bind where the elimination changes them: an eliminated variable's (a leg
+    # joint's q̈: it became a row), a kept variable's, and a row's that touches eliminated ones
+    # (a torque limit: its bound is shifted by A_D t).
+    eliminated = set(dependent.tolist())
     joint = next(int(j) for j in dependent if j >= 6)
+    kept = next(j for j in range(6, robot.nv) if j not in eliminated)
+    torque = next(i for i in np.flatnonzero(~eq & (p.u < INF)) if np.any(p.A[i, dependent] != 0.0))
     p.ub[joint] = x_full[joint] - 0.5
+    p.ub[kept] = x_full[kept] - 0.5
+    p.u[torque] = p.A[torque] @ x_full - 0.5
     x_full = ctrl.solver.solve(p).x
     H, g, A, upper, lower, recover, _ = reduced_qp(p)
     z, _, exitflag, _ = daqp.solve(H, g, A, upper, lower, np.zeros(len(upper), dtype=np.int32))
     x = recover(z)
-    assert exitflag == 1 and abs(x[joint] - p.ub[joint]) < 1e-9
-    np.testing.assert_allclose(x[:robot.nv], x_full[:robot.nv], atol=1e-7)
+    assert exitflag == 1 and p.violation(x) < 1e-8
+    np.testing.assert_allclose(x, x_full, atol=1e-6)
 
 
 def test_daqp_eliminates_trailing_fixed_variables_exactly():

@@ -133,7 +133,7 @@ def test_rerun_from_saved_config_reproduces_the_summary(tmp_path):
 
 def test_report_without_summary_tells_a_fall_from_the_log(tmp_path):
     out = tmp_path / "fell"
-    r = app("--headless", "--scenario", "push", "--duration", "3", "--set", "push.force_N=[0, 600, 0]",
+    r = app("--headless", "--scenario", "push", "--duration", "3", "--set", "push.force_N=[0, 300, 0]",
             "--out", str(out), "--quiet", *LIGHT)
     assert r.returncode == 1 and "stopped (fell)" in r.stdout, r.stdout + r.stderr
     before = json.loads((out / "summary.json").read_text())
@@ -183,6 +183,8 @@ def test_a_stop_signal_finishes_summary_and_figures(tmp_path, sig):
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] is False and s["stopped_reason"] == "interrupted"
     assert 2.0 <= s["sim_time_s"] < 60.0
+    assert s["success"]["passed"] is False  # what it would have shown after the stop is unknown
+    assert s["success"]["not_shown"] == [f"the run stopped at {s['sim_time_s']:.2f} s (interrupted), before its end"]
     assert (out / "balance.png").is_file()
     assert len(read_log(out / "log")["t"]) == round(s["sim_time_s"] / 0.005)
 
@@ -225,7 +227,7 @@ def test_the_gaze_settling_criterion_says_when_a_run_is_too_short_to_show_it():
 
     def failures(end_s, converged_s, error_range, moves=(0.0,)):
         return VisibilityScenario.success_failures({
-            "scenario": "gaze_occlusion", "fell": False, "qp_failures": 0, "sim_time_s": end_s,
+            "scenario": "gaze_occlusion", "fell": False, "qp_failures": 0, "sim_time_s": end_s, "complete": True,
             "tasks": {"gaze": {"time_to_converge_s": list(converged_s), "move_times_s": list(moves),
                                "error_range_last_2s": error_range}},
             "constraints": {"occlusion": {"enabled": True, "max_violation_px": 0.0,
@@ -244,6 +246,24 @@ def test_the_gaze_settling_criterion_says_when_a_run_is_too_short_to_show_it():
     assert failures(12.0, [1.085, 3.3], 1e-4, moves=(1.0, 5.0)) == []
 
 
+def test_a_scenario_with_its_task_or_constraint_off_fails_and_says_so():
+    """fov with the gaze off, self_collision with the hand off: nothing is servoed, the run
+    fails (as gaze's and the hand scenario's do); a constraint switched off is named."""
+    from vsdemo.scenarios import SelfCollisionScenario, VisibilityScenario
+
+    base = {"fell": False, "qp_failures": 0, "sim_time_s": 8.0, "complete": True}
+    fov = {**base, "scenario": "fov", "tasks": {"gaze": {"enabled": False}},
+           "constraints": {"fov": {"enabled": True, "max_violation_px": 0.0, "features": ["target", "landmark"]}}}
+    assert VisibilityScenario.success_failures(fov) == [
+        "gaze: the task was off (gaze.enabled: false), its criteria cannot be met"]
+    collision = {**base, "scenario": "self_collision", "tasks": {"hand": {"enabled": False}},
+                 "constraints": {"self_collision": {"enabled": False, "max_violation_m": 0.0854}}}
+    assert SelfCollisionScenario.success_failures(collision) == [
+        "self-collision: a pair came 85.4 mm past its safety distance (the constraint was off: "
+        "controller.self_collision.enabled: false)",
+        "hand: the task was off (hand.enabled: false), its criteria cannot be met"]
+
+
 def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
     from vsdemo.headless import compare
 
@@ -256,12 +276,13 @@ def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
 
 
 def test_a_move_the_run_ends_too_soon_after_is_not_shown_not_failed():
-    from vsdemo.scenarios import GazeScenario
+    from vsdemo.scenarios import GazeScenario, NotShown
 
-    def failures(end_s, times):
+    def failures(end_s, times, after_end=()):
         return GazeScenario.success_failures({
-            "scenario": "gaze", "fell": False, "qp_failures": 0, "sim_time_s": end_s,
-            "tasks": {"gaze": {"time_to_converge_s": times, "move_times_s": [0.0, 3.5][:len(times)]}}})
+            "scenario": "gaze", "fell": False, "qp_failures": 0, "sim_time_s": end_s, "complete": True,
+            "tasks": {"gaze": {"time_to_converge_s": times, "move_times_s": [0.0, 3.5][:len(times)],
+                               "move_times_after_end_s": list(after_end)}}})
 
     assert failures(7.0, [1.0, 1.2]) == []
     assert failures(7.0, [1.0, 3.4]) == ["gaze move 1: converged in 3.40 s (> 3.0 s)"]
@@ -271,6 +292,10 @@ def test_a_move_the_run_ends_too_soon_after_is_not_shown_not_failed():
         assert failures(end_s, [1.0, None]) == [
             f"gaze move 1: convergence not shown: the run ends {end_s - 3.5:.2f} s after the move, "
             "the criterion allows 3.0 s"]
+    # a run shortened (--duration) before some moves of its script: not shown, not passed
+    not_shown = failures(3.0, [1.0], after_end=[3.5, 7.0])
+    assert not_shown == ["gaze: the moves at 3.5, 7 s are not in the run (it ends at 3.00 s)"]
+    assert isinstance(not_shown[0], NotShown)
 
 
 def test_a_criterion_the_run_cannot_show_is_not_judged_rather_than_failed():

@@ -59,16 +59,15 @@ class FloorTick:
         pin.log3(data.oMf[self.base].rotation)
         return time.perf_counter() - t0
 
-    def solve_reduced(self, p: QPProblem) -> tuple[float, np.ndarray]:
-        """(seconds DAQP takes on the reduced QP, the whole x recovered from its solution)."""
+    def solve_reduced(self, p: QPProblem) -> tuple[float, np.ndarray] | None:
+        """(seconds DAQP takes on the reduced QP, the whole x recovered from its solution), or
+        None if DAQP did not solve it."""
         H, g, A, upper, lower, recover, _ = reduced_qp(p)
         sense = np.zeros(len(upper), dtype=np.int32)
         t0 = time.perf_counter()
         z, _, exitflag, _ = self._daqp.solve(H, g, A, upper, lower, sense)
         elapsed = time.perf_counter() - t0
-        if exitflag != 1:
-            raise RuntimeError(f"daqp exitflag {exitflag} on the reduced QP")
-        return elapsed, recover(z)
+        return (elapsed, recover(z)) if exitflag == 1 else None
 
 
 def reduced_qp(p: QPProblem):
@@ -77,9 +76,11 @@ def reduced_qp(p: QPProblem):
 
         H_z = Sᵀ H S,   g_z = Sᵀ (g + H x₀),   rows (A S) z in [l, u] − A x₀,   lb_D ≤ N z + t ≤ ub_D
 
-    with x = S z + x₀ (S = [N; I] in D, F order). Returns (H_z, g_z, A_z, upper, lower,
-    recover) in DAQP's order (bounds of z then the rows), ``recover(z)`` giving the whole x.
-    numpy, for the benchmark: its own cost is not part of the floor."""
+    with x = S z + x₀ (S = [N; I] in D, F order). Returns (H_z, g_z, A_z, upper, lower) in
+    DAQP's order (bounds of z, then the rows), ``recover`` (z -> the whole x) and the dependent
+    variables' indices. numpy, for the benchmark: its own cost is not part of the floor.
+    Variables fixed by their bounds (the visibility rows' hard slacks) stay variables: the
+    comparison's problem has none."""
     eq = p.is_equality
     E, e = p.A[eq], p.l[eq]
     k, n = E.shape

@@ -331,13 +331,15 @@ def _replay(states, dt, ours_runs, floor, tsid_runs, times, failures, qdd_diff) 
                 times[key + "_solve"].append(timing.solve_s)
                 failures[key] += not command.ok
         pinocchio_s = floor.pinocchio_calls(q, v)
-        daqp_s, x = floor.solve_reduced(ours_runs[0][1].last_problem)
-        if record:
+        solved = floor.solve_reduced(ours_runs[0][1].last_problem) if reference.ok else None
+        if record and solved is None:
+            failures["floor"] += 1
+        elif record:
+            daqp_s, x = solved
             times["floor"].append(pinocchio_s + daqp_s)
             times["floor_pinocchio"].append(pinocchio_s)
             times["floor_daqp"].append(daqp_s)
-            if reference.ok:
-                qdd_diff["floor"].append(float(np.max(np.abs(reference.qdd - x[:len(reference.qdd)]))))
+            qdd_diff["floor"].append(float(np.max(np.abs(reference.qdd - x[:len(reference.qdd)]))))
         for key, formulation, solver in tsid_runs:
             data_s, solve_s, qdd = formulation.tick(solver, t, q, v)
             if not record:
@@ -384,7 +386,7 @@ def compare_with_tsid(n_ticks: int = 2000) -> dict:
     floor = FloorTick(robot, robot.frame_id(WRIST_FRAME), goal)
     for part in ("", "_pinocchio", "_daqp"):
         times["floor" + part] = []
-    failures = {key: 0 for key, *_ in ours_runs + tsid_runs}
+    failures = {key: 0 for key, *_ in ours_runs + tsid_runs} | {"floor": 0}
     qdd_diff: dict[str, list[float]] = {"tsid": [], "floor": []}
     with single_threaded() as threads:
         _replay(states, dt, ours_runs, floor, tsid_runs, times, failures, qdd_diff)

@@ -40,13 +40,14 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="scenario name (see --list-scenarios)")
     p.add_argument("--list-scenarios", action="store_true", help="print the scenarios and exit")
     p.add_argument("--config", type=Path,
-                   help="a config.yaml to start from (e.g. a recorded run's); a --scenario and --set apply on top")
+                   help="a config.yaml to start from (e.g. a recorded run's); a --scenario and --set apply on top "
+                        "(a scenario sets what its file sets, and leaves on what the config has on)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a config field, e.g. --set controller.com.kp=30 (repeatable)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides duration_s)")
     p.add_argument("--seed", type=int, help="random seed (overrides seed)")
     p.add_argument("--robot", help="robot config name (overrides robot)")
-    p.add_argument("--out", type=Path, help="output folder of a headless run (created; must be new or empty)")
+    p.add_argument("--out", type=_nonempty_path, help="output folder of a headless run (created; must be new or empty)")
     p.add_argument("--overwrite", action="store_true", help="allow a non-empty --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--video", action="store_true", help="headless: also record camera.mp4, external.mp4, preview.gif")
@@ -56,6 +57,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, metavar="DIR",
                    help=f"UI: where the Record button creates its run folders (default {UI_DEFAULTS['runs']}/)")
     return p
+
+def _nonempty_path(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path (to record here, say --out .)")
+    return Path(text)
+
 
 def verdict(summary: dict) -> str:
     """A run's verdict in a few words: 'success passed', what failed, what the run cannot show
@@ -68,8 +75,8 @@ def verdict(summary: dict) -> str:
         words = f"not judged: {not_shown}" if not_shown else "passed"
     if summary["complete"]:
         return f"success {words}"
-    # a partial run is not judged as passed
-    return f"stopped ({summary['stopped_reason']})" + ("" if words == "passed" else f", {words}")
+    # a partial run is not judged as passed (its summary says not_shown: it stopped before its end)
+    return f"stopped ({summary['stopped_reason']})" + (f", FAILED: {failures}" if failures else "")
 
 
 def _results_command(argv: list[str]) -> int:
@@ -109,11 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     if args.list_scenarios:
+        if len(argv) > 1:
+            parser.error("--list-scenarios: takes no other option")
         names = available_scenarios()
         width = max(map(len, names)) + 2
         for name in names:
             lines = textwrap.wrap(scenario_description(name), 100 - width) or [""]
-            print(f"{name:<{width}}{lines[0]}", *(f"{'':<{width}}{line}" for line in lines[1:]), sep="\n")
+            print(f"{name:<{width}}{lines[0]}".rstrip(), *(f"{'':<{width}}{line}" for line in lines[1:]), sep="\n")
         return 0
     headless_only = [flag for flag, given in (("--out", args.out is not None), ("--overwrite", args.overwrite),
                                               ("--video", args.video), ("--duration", args.duration is not None),

@@ -289,6 +289,9 @@ class WallConfig:
     edge_points: int = bounded(2, 200)          # N point features sampled along the edge
 
 
+PUSH_MAX_N = 300.0  # the largest push a config (or the UI's slider) may ask; JVRC-1 survives ~100 N
+
+
 @dataclasses.dataclass(frozen=True)
 class PushConfig:
     enabled: bool
@@ -359,10 +362,12 @@ def apply_overrides(data: dict, assignments: list[str]) -> dict:
     """Apply ``a.b.c=value`` strings; the value is parsed as YAML (so 1e-3, true, [1, 2] work)."""
     for item in assignments:
         if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, FIELD like controller.com.kp")
         key, raw = item.split("=", 1)
         if not all(part.strip() for part in key.split(".")):
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, FIELD like controller.com.kp")
+        if key.strip() == "scenario":  # the name alone would not load the scenario's file
+            raise ConfigError("--set scenario: choose a scenario with --scenario NAME")
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError:
@@ -527,6 +532,9 @@ def _check_relations(cfg: RunConfig) -> None:
             "controller.self_collision.safety_distance_m: must be < interactive_distance_m "
             f"({sc.interactive_distance_m}), got {sc.safety_distance_m}"
         )
+    push_N = math.hypot(*cfg.push.force_N)
+    if push_N > PUSH_MAX_N:
+        raise ConfigError(f"push.force_N: its norm must be at most {PUSH_MAX_N:g} N, got {push_N:g}")
     lo, hi = cfg.sim.fall_base_height_band_m
     if lo >= hi:
         raise ConfigError(f"sim.fall_base_height_band_m: lower must be < upper, got [{lo}, {hi}]")
@@ -543,12 +551,11 @@ def scenario_description(name: str) -> str:
         if not line.startswith("#"):
             break
         lines.append(line.lstrip("#").strip())
-    text = " ".join(lines).removeprefix(name).lstrip(" :")
-    end = _SENTENCE_END.search(text)
-    return text if end is None else text[:end.start() + 1]
-
-
-_SENTENCE_END = re.compile(r"(?<!\bSec)(?<!\bFig)(?<!\beq)(?<!\be\.g)(?<!\bi\.e)\.\s")  # not "Sec. III"
+    text = re.sub(rf"^{re.escape(name)}\b[\s:]*", "", " ".join(lines).strip())
+    for stop in re.finditer(r"\.\s", text):
+        if not re.search(r"\b(sec|secs|fig|figs|eq|eqs|al|cf|vs|e\.g|i\.e)$", text[:stop.start()], re.I):
+            return text[:stop.start() + 1]  # not at "Sec. III", "Fig. 2", "e.g. this"
+    return text
 
 
 def resolve_run_data(

@@ -263,6 +263,8 @@ def flatten(d: dict, prefix: str = "") -> dict:
             out.update(flatten(v, key + "."))
         elif isinstance(v, list) and all(isinstance(x, (int, float)) or x is None for x in v):
             out.update({f"{key}[{i}]": x for i, x in enumerate(v)})
+        elif isinstance(v, list) and all(isinstance(x, str) for x in v):
+            out[key] = ", ".join(v)
         else:
             out[key] = v
     return out

@@ -216,6 +216,8 @@ def read_log(log_dir: Path) -> dict[str, np.ndarray]:
             raise ValueError(f"log folder {log_dir}: {chunk_name(expected)} is missing (found {path.name})")
     parts: dict[str, list[np.ndarray]] = {}
     for index, path in chunks:
+        if not zipfile.is_zipfile(path):  # (np.load would guess a pickle and say so)
+            raise ValueError(f"log chunk {path} is unreadable: not an NPZ (zip) archive, truncated or corrupt")
         try:
             with np.load(path, allow_pickle=False) as npz:
                 data = {name: npz[name] for name in npz.files}

@@ -114,6 +114,9 @@ class Scenario:
         failures = []
         if summary["fell"]:
             failures.append(f"fell: {summary['fall_reason']}")
+        elif not summary["complete"]:  # interrupted: what it would have shown after is unknown
+            failures.append(NotShown(f"the run stopped at {summary['sim_time_s']:.2f} s "
+                                     f"({summary['stopped_reason'] or 'reason unknown'}), before its end"))
         if summary["qp_failures"]:
             failures.append(f"{summary['qp_failures']} QP failures")
         if summary["scenario"] == "stand":  # the standing criteria; other scenarios move on purpose
@@ -151,12 +154,27 @@ class Scenario:
                                 f"{'the next ' + event if i + 1 < len(events) else 'the end'})")
             elif tc > limit:
                 failures.append(f"{task} {event} {i}: converged in {tc:.2f} s (> {limit} s)")
-        return failures
+        return failures + cls.script_after_the_end(summary, task, event)
+
+    @staticmethod
+    def script_after_the_end(summary: dict, task: str, event: str) -> list[str]:
+        """Not shown: the moves/goals of the script that a run shortened with --duration (or
+        stopped) did not reach."""
+        late = summary["tasks"][task].get(f"{event}_times_after_end_s", [])
+        if not late:
+            return []
+        return [NotShown(f"{task}: the {event}s at {', '.join(f'{x:g}' for x in late)} s are not in the run "
+                         f"(it ends at {summary['sim_time_s']:.2f} s)")]
 
     @staticmethod
     def task_off(task: str) -> list[str]:
         """The failure of a run whose scenario task was not built (the UI's box unticked)."""
         return [f"{task}: the task was off ({task}.enabled: false), its criteria cannot be met"]
+
+    @staticmethod
+    def constraint_off(field: str) -> str:
+        """What a failure of a constraint's criterion adds when the run had the constraint off."""
+        return f" (the constraint was off: {field}: false)"
 
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
@@ -208,6 +226,7 @@ class GazeScenario(Scenario):
                     "final_error": float(err[-1]) if np.isfinite(err[-1]) else None,
                     "time_to_converge_s": convergence_times(t, err, moves, cfg.gaze.converged_below),
                     "move_times_s": [m for m in moves if m <= t[-1]],
+                    "move_times_after_end_s": [m for m in moves if m > t[-1]],
                     "error_range_last_2s": float(last.max() - last.min()) if last.size else None,
                     "frames": int(frames.sum()),
                     "lost_frames": int((frames & ~log["features.target.visible"]).sum()),
@@ -282,6 +301,8 @@ class VisibilityScenario(GazeScenario):
     def _target_covered(self) -> bool:
         """The rendered wall covers the target's true centre (segmentation of the frame used)."""
         loop = self.loop
+        if not loop.cfg.target.enabled:
+            return False
         image = loop.perception.last_image
         P = points_in_camera(pin.SE3(image.T_world_camera), [loop.sim.target_position()])[0]
         if P[2] <= 0:
@@ -326,7 +347,7 @@ class VisibilityScenario(GazeScenario):
         for name, c in summary["constraints"].items():
             if not (c["enabled"] or name == "occlusion" or "landmark" in c.get("features", ())):
                 continue  # the field of view off, and no landmark there to be kept in view
-            off = "" if c["enabled"] else f" (the constraint was off: {name}.enabled false)"
+            off = "" if c["enabled"] else cls.constraint_off(f"{name}.enabled")
             if c["max_violation_px"] > 0:
                 failures.append(f"{name}: a feature went {c['max_violation_px']:.1f} px past its bound{off}")
             covered = c.get("occluded_frames_after_first_convergence")
@@ -334,7 +355,9 @@ class VisibilityScenario(GazeScenario):
                 failures.append(f"occlusion: target covered in {covered} frames{off}")
         if "occlusion" in summary["constraints"]:  # (in fov the gaze is meant to be held back)
             failures += cls.settling_failures(summary)
-        return failures
+        elif not summary["tasks"]["gaze"].get("enabled", True):
+            failures += cls.task_off("gaze")
+        return failures + cls.script_after_the_end(summary, "gaze", "move")
 
     @classmethod
     def settling_failures(cls, summary: dict) -> list[str]:
@@ -418,6 +441,7 @@ class HandScenario(Scenario):
                                     if np.isfinite(pos[-1]) else None),
                     "time_to_converge_s": convergence_times(t, both, goals, 1.0),
                     "goal_times_s": [g for g in goals if g <= t[-1]],
+                    "goal_times_after_end_s": [g for g in goals if g > t[-1]],
                     "lost_frames": int((frames & ~log["features.hand_marker.visible"]).sum()),
                     "pose_source": h.pose_source,
                     "hand_pose_from": {
@@ -502,8 +526,11 @@ class SelfCollisionScenario(HandScenario):
         failures = cls.balance_failures(summary)  # the goal is unreachable on purpose
         c = summary["constraints"]["self_collision"]
         if c["max_violation_m"] > 1e-3:
-            failures.append(f"self-collision: a pair came {c['max_violation_m'] * 1000:.1f} mm past its safety distance")
-        return failures
+            off = "" if c["enabled"] else cls.constraint_off("controller.self_collision.enabled")
+            failures.append(f"self-collision: a pair came {c['max_violation_m'] * 1000:.1f} mm past its safety distance{off}")
+        if not summary["tasks"]["hand"].get("enabled", True):
+            failures += cls.task_off("hand")  # nothing pulls the arm toward the body
+        return failures + cls.script_after_the_end(summary, "hand", "goal")
 
 
 SCENARIOS: dict[str, type[Scenario]] = {
@@ -519,7 +546,7 @@ SCENARIOS: dict[str, type[Scenario]] = {
 
 def scenario_class(cfg: RunConfig) -> type[Scenario]:
     if cfg.scenario not in SCENARIOS:
-        raise ConfigError(f"scenario: unknown scenario {cfg.scenario!r}; choose one of: {', '.join(SCENARIOS)}")
+        raise ConfigError(f"scenario: unknown scenario {cfg.scenario!r}; choose one of: {', '.join(sorted(SCENARIOS))}")
     return SCENARIOS[cfg.scenario]
 
 

@@ -10,8 +10,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..config import PUSH_MAX_N
+
 TARGET_BOX_M = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 2.5))  # targets and hand goals are clamped into this box
-PUSH_MAX_N = 300.0
 PUSH_DURATION_S = 0.2
 # The gains the UI may set: (k, damping ratio, weight) ranges, per task where TASK_GAIN_RANGES
 # says so (gain_ranges). A random user of the UI
