@@ -19,7 +19,8 @@ controller:
   osqp_eps: 1.0e-6         # OSQP absolute and relative tolerance (1e-5 left q̈ off by up to 0.2)
   osqp_force_scale_N: 100.0  # OSQP solves for f / this, so forces and q̈ have similar size
   # Tracking tasks (eq. 12): kp = stiffness k [1/s²], damping_ratio ζ (b = 2 ζ √k), weight w.
-  # Weights give the pseudo-hierarchy of eq. 33: CoM >> base orientation >> posture.
+  # Weights ordered as the pseudo-hierarchy of eq. 33 (CoM >> base orientation >> posture; the
+  # inequality of eq. 33 on the weighted costs is not checked).
   com:
     kp: 20.0
     damping_ratio: 1.0
@@ -115,7 +116,7 @@ initial_posture: []        # [{joint, angle_rad}]: replaces half-sitting angles 
 
 # Visibility inequalities (Sec. III, eq. 25-31): bounds are the image border; margins in pixels.
 # ξ, ξ_off are displacements per control step in normalized image units: a feature may keep
-# approaching at up to ξ/Δt when it enters the interactive zone; it must enter slower than that,
+# approaching at up to (ξ − ξ_off)/Δt when it enters the interactive zone; it must enter slower than that,
 # or the hard row asks the whole deceleration in one step (activation jumps). ξ_off = 1e-4 makes
 # it recede at 0.02/s at e_s.
 fov:                       # eq. 23: keep the tracked features (target, landmark) in the image

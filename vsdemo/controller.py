@@ -5,9 +5,11 @@ floating-base dynamics, zero acceleration of contacting feet, friction pyramids 
 normal forces, joint limits (velocity dampers) and velocity limits, torque limits,
 self-collision (velocity dampers on distances); the visibility inequalities of Sec. III are
 added by the loop (:meth:`add_constraint`). Objectives,
-weighted (eq. 32): CoM, base orientation, posture, small regularizers; the weights follow eq. 33
-(see configs/default.yaml). A failed solve never raises out of :meth:`step`: the command falls
-back to holding the posture with damping and the failure is counted.
+weighted (eq. 32): CoM, base orientation, posture, small regularizers (the base orientation and
+the regularizers are additions to the paper's list); the weights are ordered as a pseudo-hierarchy
+in the spirit of eq. 33 (see configs/default.yaml; the inequality itself is not checked). A failed
+solve never raises out of :meth:`step`: the command falls back to damping the joint velocities
+(q̈ = −k q̇) with the last valid forces, and the failure is counted.
 
 Every row constraint and task has ``enabled``: a disabled task leaves the cost, a disabled row
 constraint is not computed and its rows are written as inactive (zero, infinite bounds; its

@@ -57,7 +57,7 @@ def skew(w) -> np.ndarray:
 
 
 def _vee(A: np.ndarray) -> np.ndarray:
-    """Inverse of skew for the antisymmetric part: vee(M − Mᵀ) = 2·axial vector."""
+    """The axial vector of A − Aᵀ (for a rotation R: 2 sin θ u)."""
     return np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
 
 
@@ -264,8 +264,8 @@ def theta_u_interaction_matrix(theta_u_vec) -> np.ndarray:
 
         L_θu = I + (θ/2)[u]× + (1 − sinc θ / sinc²(θ/2)) [u]×²,   sinc x = sin x / x.
 
-    Sign: PLUS (θ/2)[u]× in this convention (ᵈṘ_p = ᵈR_p[ω_p]×); the minus of the
-    paper-notes' form belongs to the other convention (ω expressed in d, or R = ᵖR_d).
+    Sign: PLUS (θ/2)[u]× in this convention (ᵈṘ_p = ᵈR_p[ω_p]×), decided by finite
+    differences (tests); the minus of the paper-notes' form holds for ω expressed in d.
     θ → 0 gives the limit I. This is the inverse of SO(3)'s right Jacobian; singular only at
     θ = 2π, so it is finite on [0, π].
     """

@@ -45,7 +45,8 @@ class Objective:
 class Constraint:
     """``lower ≤ A x[cols] − s ≤ upper``; an equality when ``equality`` (then lower == upper).
 
-    ``slack_cols``: one slack variable per row (eq. 15), entering with −I; none when None."""
+    ``slack_cols``: one slack variable per row (eq. 15), entering with −I (so s ≥ 0 relaxes the
+    upper bound only: the rows given slacks have no lower one); none when None."""
 
     name: str
     A: np.ndarray

@@ -96,7 +96,9 @@ class ContactAcceleration(RowConstraint):
 
 
 class FrictionCones(RowConstraint):
-    """Linearized friction cone per point, |fx|, |fy| ≤ μ fz, and the normal force bounds."""
+    """Linearized friction cone per point, |fx|, |fy| ≤ μ fz, and the normal force bounds.
+
+    The 4-sided pyramid is the cone's outer one (along a diagonal it allows √2 μ fz), as TSID's."""
 
     name = "friction_cones"
 

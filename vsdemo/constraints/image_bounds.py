@@ -13,7 +13,8 @@ row of eq. 31:
 
 At e_k = e_i the feature may still approach by ξ − ξ_off per step; at e_s it must recede by ξ_off;
 PAST e_s the right-hand side is negative and keeps pushing it back: the row stays active
-exactly when it matters most (a reference implementation drops it there). A lower bound is an
+exactly when it matters most, as the paper's condition e_k > e_i implies (dropping the row
+past e_s would free the feature where it is already too far). A lower bound is an
 upper bound with both sides negated. ξ and ξ_off are displacements per control step in
 normalized image units. Rows keep a fixed count; inactive rows (feature outside the interactive
 zone, lost, or behind the camera: Z ≤ 0) get an infinite bound. Bounds are given in pixels and

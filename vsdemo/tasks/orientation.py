@@ -1,7 +1,7 @@
 """Orientation task of a frame (the base, the torso): eq. 12 on the rotation error.
 
 Error in world axes: e = log(R_des Rᵀ) (rotation vector taking the frame to its goal); its rate is
-−ω (world). With the LOCAL_WORLD_ALIGNED angular Jacobian, ω̇ = J_ω q̈ + (J̇q̇)_ω, and eq. 12 gives
+≈ −ω (world; exactly −J_r⁻¹(e) ω, the first order is what the damper uses). With the LOCAL_WORLD_ALIGNED angular Jacobian, ω̇ = J_ω q̈ + (J̇q̇)_ω, and eq. 12 gives
 ω̇* = k e − b ω (a static goal).
 """
 
