@@ -266,7 +266,7 @@ def main(argv=None) -> int:
                       f"{r['max_qdd_error_vs_exact']:12.2e}   {r['max_constraint_violation']:12.2e}   "
                       f"{r['failures']}/{r['problems']}")
     if "balance" in sections:
-        forces = [60.0, 150.0] if quick else [60.0, 100.0, 150.0, 200.0, 250.0, 300.0, 400.0]
+        forces = [60.0, 150.0] if quick else [60.0, 100.0, 150.0, 200.0, 250.0, 300.0]  # (config.PUSH_MAX_N)
         report["balance"] = bench_balance(forces)
         for command, e in report["balance"].items():
             print(f"{command:<9} stand: CoM error {e['stand_max_com_error_m'] * 1e3:.2f} mm, slip "
