@@ -229,7 +229,18 @@ def test_bench_json_has_the_keys_the_performance_issue_asks(tmp_path, capsys):
         assert r["ratio_vs_tsid"] is None
     else:
         assert r["ratio_vs_tsid"] == pytest.approx(r["tsid"]["ours_ms"]["median"] / r["tsid"]["tsid_ms"]["median"])
-    assert "controller tick     gaze_occlusion" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "controller tick     gaze_occlusion" in printed
+    # the goals it measured, each judged against the issue's target
+    by_goal = {g["goal"]: g for g in r["goals"]}
+    p99 = by_goal["controller tick p99, gaze_occlusion [ms]"]
+    assert p99["measured"] == r["tick_ms"]["p99"] and p99["met"] == (r["tick_ms"]["p99"] <= 1.0)
+    rtf = by_goal["headless real-time factor, gaze_occlusion, camera in the loop"]
+    assert rtf["measured"] == r["realtime_factor"]["gaze_occlusion"]
+    ratio = by_goal.get("controller tick median vs TSID's, same problem")
+    assert (ratio is None) == (r["ratio_vs_tsid"] is None)  # only what the run measured
+    assert not any("browser" in g for g in by_goal)  # the ui section did not run
+    assert "goals of the performance issue" in printed and ("NOT met" in printed or " met" in printed)
 
 
 def test_an_interrupted_balance_run_ends_the_bench(monkeypatch):

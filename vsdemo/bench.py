@@ -22,8 +22,9 @@ Sections (all in one process and one run, so ratios compare like with like):
 ``realtime_factor``}; ``solvers`` {``push``, ``gaze_occlusion``: {``reference``, ``candidates`` {solver: figures}}},
 ``balance``, ``tsid``, ``ui`` (per section); and at the top
 level ``tick_ms`` (``gaze_occlusion``'s, the tick of the p99 goal), ``ratio_vs_tsid``,
-``realtime_factor`` {scenario: value} and ``peak_memory_mb`` (this process's peak resident
-memory over the run).
+``realtime_factor`` {scenario: value}, ``peak_memory_mb`` (this process's peak resident
+memory over the run) and ``goals`` (the performance issue's goals the sections measured:
+[{``goal``, ``target``, ``measured``, ``met``}], also printed last).
 """
 
 from __future__ import annotations
@@ -224,6 +225,33 @@ def bench_balance(forces_N: list[float]) -> dict:
     return out
 
 
+# The performance issue's goals: (name, goal, the measured value's place in the report, met if)
+GOALS = (
+    ("controller tick median vs TSID's, same problem", "<= 0.8 x", ("ratio_vs_tsid",), lambda v: v <= 0.8),
+    ("controller tick p99, gaze_occlusion [ms]", "<= 1", ("tick", "gaze_occlusion", "tick_ms", "p99"),
+     lambda v: v <= 1.0),
+    ("headless real-time factor, gaze_occlusion, camera in the loop", ">= 2", ("tick", "realtime_factor",
+                                                                              "gaze_occlusion"), lambda v: v >= 2.0),
+    ("real-time factor with 1 browser client, serial camera", ">= 1", ("ui", "serial", "1_client", "realtime_factor"),
+     lambda v: v >= 1.0),
+    ("real-time factor with 1 browser client, lockstep camera", ">= 1",
+     ("ui", "lockstep", "1_client", "realtime_factor"), lambda v: v >= 1.0),
+)
+
+
+def goals(report: dict) -> list[dict]:
+    """The goals the sections that ran measured: {goal, target, measured, met} (the memory goal is
+    the soak's, benchmarks/soak.py)."""
+    out = []
+    for name, target, where, met in GOALS:
+        value = report
+        for key in where:
+            value = value.get(key) if isinstance(value, dict) else None
+        if isinstance(value, (int, float)):
+            out.append({"goal": name, "target": target, "measured": float(value), "met": bool(met(value))})
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m vsdemo.bench", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="shorter runs (a smoke check of the bench itself)")
@@ -306,6 +334,12 @@ def main(argv=None) -> int:
     report["ratio_vs_tsid"] = report.get("tsid", {}).get("ratio_vs_tsid")
     report["tick_ms"] = report.get("tick", {}).get("gaze_occlusion", {}).get("tick_ms")  # the p99 goal's
     report["realtime_factor"] = report.get("tick", {}).get("realtime_factor")
+    report["goals"] = goals(report)
+    if report["goals"]:
+        print("goals of the performance issue (the memory goal: benchmarks/soak.py):")
+        for g in report["goals"]:
+            print(f"  {g['goal']:<62} {g['target']:<9} measured {g['measured']:.3g}: "
+                  f"{'met' if g['met'] else 'NOT met'}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(report, f, indent=2)
