@@ -127,6 +127,7 @@ def test_the_gain_sliders_take_the_chosen_tasks_range(app):
     app._show_gains()
     assert (w.min, w.max, w.step, w.precision, w.value) == (300.0, 3000.0, 1.0, 0, 1000.0)
     assert (app.k_slider.min, app.k_slider.max) == (10.0, 50.0)
+    assert (app.zeta_slider.min, app.zeta_slider.max) == (0.5, 2.0)  # ζ 2.5+ at k 50 fell (commands.py)
     app.gain_task.value = "hand"
     app._show_gains()
     assert (app.k_slider.min, app.k_slider.max, w.min, w.max) == (0.0, 50.0, 0.0, 300.0)

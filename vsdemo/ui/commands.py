@@ -38,13 +38,17 @@ PUSH_DURATION_S = 0.2
 #   or k 5 and weight 100, fell forward and backward), posture k ≥ 1 and weight ≥ 0.1; all at
 #   ζ 0.5 and together. Weaker balance is for a config (--set), not a slider;
 # - the CoM's stiffness above 50: at 200 (ζ 3, weight 1308) the hand scenario (position mode)
-#   fell reaching for four goals in turn; at 100 and 50 it did not (50 also at ζ 1, weight 3000).
+#   fell reaching for four goals in turn; at 100 and 50 it did not (50 also at ζ 1, weight 3000);
+# - the CoM's damping ratio above 2: at k 50 and ζ 2.5 or 3, the hand scenario reaching down to
+#   (0.35, −0.2, 0.35) m and pushed 60 N to its right fell in 3 of 4 runs (push at 5 or 6 s); at ζ 2
+#   none of 14 runs fell (that goal and two others near the feet, pushes in 4 directions), nor at
+#   k 20 or 35 up to ζ 3.
 GAIN_RANGES = {"k": (0.0, 200.0), "zeta": (0.5, 3.0), "w": (0.0, 3000.0)}
 GAIN_TASKS = ("gaze", "hand", "com", "base_orientation", "posture")
 TASK_GAIN_RANGES = {  # where a task's range differs from GAIN_RANGES
     "gaze": {"w": (0.0, 300.0)},
     "hand": {"k": (0.0, 50.0), "w": (0.0, 300.0)},
-    "com": {"k": (10.0, 50.0), "w": (300.0, 3000.0)},
+    "com": {"k": (10.0, 50.0), "zeta": (0.5, 2.0), "w": (300.0, 3000.0)},
     "base_orientation": {"k": (20.0, 200.0), "w": (300.0, 3000.0)},
     "posture": {"k": (1.0, 200.0), "w": (0.1, 10.0)},
 }
