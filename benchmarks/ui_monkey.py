@@ -2,7 +2,7 @@
 robot fall, the QP fail or the loop raise? (A script, not a pytest test: a search, minutes long.)
 
     python benchmarks/ui_monkey.py [--scenarios stand,gaze_occlusion,...] [--seeds 1,2]
-                                   [--sim-seconds 90] [--max-push-N 100]
+                                   [--sim-seconds 90] [--max-push-N 100] [--harsh]
 
 The UI's loop side (vsdemo.ui.runner.RealTimeRunner) is stepped by hand, tick by tick as its
 real-time loop does without the sleeping, with the light camera of the tests (160x120). Every
@@ -13,6 +13,8 @@ about 100 N, a bigger push felling it is no finding), Play script, Bring the mar
 After a fall it presses Reset, as a user would. Per run it prints the falls (with the actions
 before them), the ticks whose QP failed, and any exception; the exit code is 1 if a run had a
 fall or an exception. Runs are deterministic: a seed reproduces its actions and its outcome.
+``--harsh``: an action every 0.1-0.6 s (stacked pushes, drags in quick steps), and also the
+Record button and the scenario menu.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
-from vsdemo.config import load_run_config  # noqa: E402
+from vsdemo.config import available_scenarios, load_run_config  # noqa: E402
 from vsdemo.ui.commands import GAIN_TASKS, TARGET_BOX_M, Commands, gain_ranges  # noqa: E402
 from vsdemo.ui.runner import RealTimeRunner  # noqa: E402
 
@@ -37,7 +39,8 @@ LIGHT = ["camera.width_px=160", "camera.height_px=120"]
 PUSH_DIRECTIONS = ((0, 1, 0), (0, -1, 0), (1, 0, 0), (-1, 0, 0))  # the UI's left, right, forward, backward
 
 
-def random_action(rng: np.random.Generator, runner: RealTimeRunner, max_push_N: float) -> tuple[str, str, object]:
+def random_action(rng: np.random.Generator, runner: RealTimeRunner, max_push_N: float,
+                  harsh: bool = False) -> tuple[str, str, object]:
     """One (kind, key, value) the browser could send now: "set" a setting or send an "event"."""
     box = np.array(TARGET_BOX_M)
     available = runner.toggles()
@@ -45,7 +48,14 @@ def random_action(rng: np.random.Generator, runner: RealTimeRunner, max_push_N: 
     choices = ["target", "gains", "toggle", "push", "play_script", "target_home", "reset"]
     if available["hand"] is not None:
         choices += ["hand_goal", "hand_goal"]  # the gizmo is what a user of those scenarios drags
+    if harsh:
+        choices += ["push", "target", "record", "scenario"]
     choice = choices[rng.integers(len(choices))]
+    if choice == "record":
+        return "event", "record", runner.recording is None  # the button: start, or stop
+    if choice == "scenario":
+        names = available_scenarios()
+        return "event", "scenario", names[rng.integers(len(names))]
     if choice == "target":
         return "set", "target", tuple(rng.uniform(box[:, 0], box[:, 1]))
     if choice == "hand_goal":
@@ -62,7 +72,8 @@ def random_action(rng: np.random.Generator, runner: RealTimeRunner, max_push_N: 
     return "event", choice, None
 
 
-def monkey_run(scenario: str, seed: int, sim_seconds: float, max_push_N: float, runs_dir: Path) -> dict:
+def monkey_run(scenario: str, seed: int, sim_seconds: float, max_push_N: float, runs_dir: Path,
+               harsh: bool = False) -> dict:
     """One run; returns its findings."""
     rng = np.random.default_rng(seed)
     cfg = load_run_config(scenario, assignments=[*LIGHT, f"seed={seed}"])
@@ -76,10 +87,10 @@ def monkey_run(scenario: str, seed: int, sim_seconds: float, max_push_N: float, 
     n_ticks = int(round(sim_seconds / cfg.sim.dt_control_s))
     for _ in range(n_ticks):
         if t_sim >= next_action:
-            kind, key, value = random_action(rng, runner, max_push_N)
+            kind, key, value = random_action(rng, runner, max_push_N, harsh)
             (runner.commands.set if kind == "set" else runner.commands.event)(key, value)
             actions.append(f"t={t_sim:.2f} {key}={_short(value)}")
-            next_action = t_sim + rng.uniform(0.3, 2.0)
+            next_action = t_sim + (rng.uniform(0.1, 0.6) if harsh else rng.uniform(0.3, 2.0))
         loop_before = runner.loop
         try:
             runner._apply()
@@ -115,12 +126,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default="1,2", help="comma-separated seeds, one run each per scenario")
     p.add_argument("--sim-seconds", type=float, default=90.0)
     p.add_argument("--max-push-N", type=float, default=100.0)
+    p.add_argument("--harsh", action="store_true", help="an action every 0.1-0.6 s, and Record and scenario switches")
     args = p.parse_args(argv)
     bad = 0
     with tempfile.TemporaryDirectory() as tmp:
         for scenario in args.scenarios.split(","):
             for seed in (int(s) for s in args.seeds.split(",")):
-                found = monkey_run(scenario, seed, args.sim_seconds, args.max_push_N, Path(tmp) / "runs")
+                found = monkey_run(scenario, seed, args.sim_seconds, args.max_push_N, Path(tmp) / "runs", args.harsh)
                 print(f"{scenario} seed {seed}: {len(found['falls'])} falls, {found['qp_failures']} QP failure "
                       f"ticks, {len(found['exceptions'])} exceptions in {args.sim_seconds:g} s", flush=True)
                 for line in found["falls"] + found["exceptions"]:
