@@ -225,15 +225,16 @@ def bench_balance(forces_N: list[float]) -> dict:
     return out
 
 
-# The performance issue's goals: (name, goal, the measured value's place in the report, met if)
+# The performance issue's goals: (goal, target, where the report holds the measured value, met if)
 GOALS = (
-    ("controller tick median vs TSID's, same problem", "<= 0.8 x", ("ratio_vs_tsid",), lambda v: v <= 0.8),
-    ("controller tick p99, gaze_occlusion [ms]", "<= 1", ("tick", "gaze_occlusion", "tick_ms", "p99"),
-     lambda v: v <= 1.0),
-    ("headless real-time factor, gaze_occlusion, camera in the loop", ">= 2", ("tick", "realtime_factor",
-                                                                              "gaze_occlusion"), lambda v: v >= 2.0),
-    ("real-time factor with 1 browser client, serial camera", ">= 1", ("ui", "serial", "1_client", "realtime_factor"),
-     lambda v: v >= 1.0),
+    ("controller tick median vs TSID's, same problem", "<= 0.8 x",
+     ("ratio_vs_tsid",), lambda v: v <= 0.8),
+    ("controller tick p99, gaze_occlusion [ms]", "<= 1",
+     ("tick", "gaze_occlusion", "tick_ms", "p99"), lambda v: v <= 1.0),
+    ("headless real-time factor, gaze_occlusion, camera in the loop", ">= 2",
+     ("tick", "realtime_factor", "gaze_occlusion"), lambda v: v >= 2.0),
+    ("real-time factor with 1 browser client, serial camera", ">= 1",
+     ("ui", "serial", "1_client", "realtime_factor"), lambda v: v >= 1.0),
     ("real-time factor with 1 browser client, lockstep camera", ">= 1",
      ("ui", "lockstep", "1_client", "realtime_factor"), lambda v: v >= 1.0),
 )

@@ -58,6 +58,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help=f"UI: where the Record button creates its run folders (default {UI_DEFAULTS['runs']}/)")
     return p
 
+
 def _nonempty_path(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("an empty path (to record here, say --out .)")

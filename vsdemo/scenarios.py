@@ -111,6 +111,8 @@ class Scenario:
 
     @classmethod
     def balance_failures(cls, summary: dict) -> list[str]:
+        """The criteria of every scenario: no fall, no QP failure, a run that ran to its end (else
+        not shown), and for ``stand`` its margin and slip."""
         failures = []
         if summary["fell"]:
             failures.append(f"fell: {summary['fall_reason']}")
