@@ -27,7 +27,7 @@ FIGURES = {
     "hand_pbvs_model_error": ["balance.png", "fig4_pose_error.png"],
     "self_collision": ["balance.png", "fig4_pose_error.png"],
 }
-TIMING_COLUMNS = ("tick_ms", "qp.solve_ms")
+TIMING_COLUMNS = ("tick_ms", "qp.model_ms", "qp.assembly_ms", "qp.solve_ms", "wall_s")
 
 
 def app(*args, **kw):
@@ -129,6 +129,10 @@ def test_rerun_from_saved_config_reproduces_the_summary(tmp_path):
     again = json.loads((first / "summary.json").read_text())
     assert again["complete"] and again["success"] == before["success"] and before["success"]["passed"]
     assert again["tick_ms"]["median"] == pytest.approx(before["tick_ms"]["median"], rel=0.05)  # from the log
+    for part in ("model", "assembly", "solve"):  # and its parts, and the wall time, logged too
+        assert again["tick_split_ms"][part] == pytest.approx(before["tick_split_ms"][part], rel=0.05)
+    assert again["wall_time_s"] == pytest.approx(before["wall_time_s"], rel=0.02)
+    assert again["realtime_factor"] == pytest.approx(before["realtime_factor"], rel=0.02)
 
 
 def test_report_without_summary_tells_a_fall_from_the_log(tmp_path):

@@ -113,6 +113,21 @@ def _timing_fields(loop: ClosedLoop) -> dict:
     }
 
 
+def _logged_timing_fields(log: dict, cfg: RunConfig) -> dict:
+    """The timing fields of :func:`_timing_fields` from a log (a run killed before its summary):
+    the tick from its logged parts, the wall time where the log has it (since session 14)."""
+    tick = log["tick_ms"]
+    out = {"tick_ms": {"median": float(np.median(tick)), "p99": float(np.percentile(tick, 99))}}
+    parts = ("model", "assembly", "solve")
+    if all(f"qp.{part}_ms" in log for part in parts):
+        out["tick_split_ms"] = {part: float(np.median(log[f"qp.{part}_ms"])) for part in parts}
+    if "wall_s" in log and log["wall_s"][-1] > 0:
+        wall = float(log["wall_s"][-1])
+        out["wall_time_s"] = wall
+        out["realtime_factor"] = float(log["t"][-1] + cfg.sim.dt_control_s) / wall
+    return out
+
+
 class RecordedRun:
     """The outputs of one run as it goes: the log every tick (and videos), then summary.json,
     the figures and the last camera frame. Used by :func:`run_headless` and by the UI's record
@@ -246,8 +261,7 @@ def report(run_dir: Path) -> dict:
         run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else "unknown: no summary.json"
         if len(fell):
             run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown: no summary.json"
-        tick = log["tick_ms"]  # the controller tick is logged (its split and the wall time are not)
-        run["tick_ms"] = {"median": float(np.median(tick)), "p99": float(np.percentile(tick, 99))}
+        run.update(_logged_timing_fields(log, cfg))
     summary = summarize(cfg, log, run)
     summary["success"] = verdict(scenario_class(cfg).success_failures(summary))
     write_json_atomic(old_path, summary)

@@ -23,7 +23,10 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
     qp.ok                       bool, the QP solved (False: the fallback command was used)
     qp.relaxed                  bool, the QP failed with the hard visibility bounds this tick and
                                 was solved again with their slacks free
-    qp.solve_ms, tick_ms        solve time / whole controller tick [ms]
+    qp.model_ms, qp.assembly_ms, qp.solve_ms, tick_ms
+                                the controller tick's parts (model update, QP assembly, solve) and
+                                the whole of it [ms]
+    wall_s                      the loop's wall time since its start, to the end of this tick [s]
     camera.frame                bool, a camera image was processed this tick
     camera.image_age_ms         how old that image was when processed [ms]: 0 with the serial
                                 camera; with lockstep the time since the previous frame (30 or
