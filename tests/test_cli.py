@@ -203,9 +203,9 @@ def test_bench_ui_splits_the_cores_by_process_tree():
             assert time.monotonic() < deadline, cpu
             time.sleep(0.1)
         cpu = _cpu_seconds(loop.pid)
-        assert 0.3 <= cpu["loop"] < 1.5 and cpu["browser"] >= 0.3 and cpu["ui"] > 0
+        assert 0.3 <= cpu["loop"] < 1.5 and cpu["browser"] >= 0.3 and cpu["ui"] > 0, cpu
         swapped = _cpu_seconds(other.pid)
-        assert 0.3 <= swapped["loop"] < 1.5 and swapped["browser"] >= 0.3
+        assert 0.3 <= swapped["loop"] < 1.5 and swapped["browser"] >= 0.3, swapped
     finally:
         for child in children:
             child.kill()
