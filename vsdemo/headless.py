@@ -100,32 +100,35 @@ def camera_metrics(cfg: RunConfig, log: dict) -> dict:
     return {"camera": camera}
 
 
+TICK_PARTS = ("model", "assembly", "solve")
+
+
+def _timing(tick_ms, part_ms: dict | None, wall_s: float | None, sim_s: float) -> dict:
+    """The summary's timing fields from per-tick figures [ms] (the tick, its parts by name) and
+    the loop's wall time; the fields without figures are left out."""
+    out = {"tick_ms": {"median": float(np.median(tick_ms)), "p99": float(np.percentile(tick_ms, 99))}}
+    if part_ms is not None:
+        out["tick_split_ms"] = {part: float(np.median(part_ms[part])) for part in TICK_PARTS}
+    if wall_s is not None:
+        out["wall_time_s"] = wall_s
+        out["realtime_factor"] = sim_s / wall_s if wall_s > 0 else 0.0
+    return out
+
+
 def _timing_fields(loop: ClosedLoop) -> dict:
     ms = loop.controller.stats.timings.array() * 1e3
     if not len(ms):
         ms = np.zeros((1, 3))
-    total = ms.sum(axis=1)
-    return {
-        "wall_time_s": loop.wall_time_s,
-        "realtime_factor": loop.t / loop.wall_time_s if loop.wall_time_s > 0 else 0.0,
-        "tick_ms": {"median": float(np.median(total)), "p99": float(np.percentile(total, 99))},
-        "tick_split_ms": {part: float(np.median(ms[:, i])) for i, part in enumerate(("model", "assembly", "solve"))},
-    }
+    return _timing(ms.sum(axis=1), dict(zip(TICK_PARTS, ms.T)), loop.wall_time_s, loop.t)
 
 
 def _logged_timing_fields(log: dict, cfg: RunConfig) -> dict:
     """The timing fields of :func:`_timing_fields` from a log (a run killed before its summary):
-    the tick from its logged parts, the wall time where the log has it (since session 14)."""
-    tick = log["tick_ms"]
-    out = {"tick_ms": {"median": float(np.median(tick)), "p99": float(np.percentile(tick, 99))}}
-    parts = ("model", "assembly", "solve")
-    if all(f"qp.{part}_ms" in log for part in parts):
-        out["tick_split_ms"] = {part: float(np.median(log[f"qp.{part}_ms"])) for part in parts}
-    if "wall_s" in log and log["wall_s"][-1] > 0:
-        wall = float(log["wall_s"][-1])
-        out["wall_time_s"] = wall
-        out["realtime_factor"] = float(log["t"][-1] + cfg.sim.dt_control_s) / wall
-    return out
+    the tick and its logged parts, the wall time where the log has it (logs since session 14)."""
+    parts = {part: log[f"qp.{part}_ms"] for part in TICK_PARTS if f"qp.{part}_ms" in log}
+    wall = float(log["wall_s"][-1]) if "wall_s" in log else None
+    return _timing(log["tick_ms"], parts if len(parts) == len(TICK_PARTS) else None, wall,
+                   float(log["t"][-1] + cfg.sim.dt_control_s))
 
 
 class RecordedRun:
