@@ -240,7 +240,9 @@ def test_bench_json_has_the_keys_the_performance_issue_asks(tmp_path, capsys):
     ratio = by_goal.get("controller tick median vs TSID's, same problem")
     assert (ratio is None) == (r["ratio_vs_tsid"] is None)  # only what the run measured
     assert not any("browser" in g for g in by_goal)  # the ui section did not run
-    assert "goals of the performance issue" in printed and ("NOT met" in printed or " met" in printed)
+    assert "goals of the performance issue" in printed
+    for g in r["goals"]:  # each printed with its measured value and verdict
+        assert f"measured {g['measured']:.3g}: {'met' if g['met'] else 'NOT met'}" in printed, g
 
 
 def test_an_interrupted_balance_run_ends_the_bench(monkeypatch):

@@ -32,6 +32,10 @@ def test_push_60N(command, force):
     # the wide stance give ~2x the standing error; 15 mm and more in torque mode.
     standing = run_scenario("stand", command, 10.0)["max_com_error_m"]
     assert s["max_com_error_m"] > 1.5 * standing
+    # ... and the robot took it on its feet: no slip, the CoM well inside the support polygon
+    # (10 cm measured, both modes and directions), the run judged passed.
+    assert s["max_foot_slip_m"] < 0.005 and s["min_support_margin_m"] > 0.05
+    assert s["success"]["passed"], s["success"]["failures"]
 
 
 def test_support_margin_of_a_known_polygon():

@@ -3,6 +3,7 @@
 Light config for the gaze: a 160x120 camera (the default is 320x240). The hand scenario keeps
 its 320x240 camera: solvePnP on the marker needs the resolution for 0.03 rad."""
 
+import numpy as np
 import pytest
 
 from conftest import run_scenario
@@ -35,10 +36,46 @@ def test_lost_target_no_crash_no_fall_and_reacquired():
     assert s["complete"] and not s["fell"] and s["qp_failures"] == 0
     g = s["tasks"]["gaze"]
     assert g["lost_frames"] >= 55                   # ~2 s at 30 Hz without a detection
-    reappear_after_move = 4.5 - 4.0
+    reappear_after_move = 4.5 - 4.0  # not converged while it is not seen
     assert g["time_to_converge_s"][1] is not None
-    assert g["time_to_converge_s"][1] < reappear_after_move + 3.0
+    assert reappear_after_move <= g["time_to_converge_s"][1] < reappear_after_move + 3.0
     assert g["time_to_converge_s"][2] < 3.0 and g["final_error"] < 0.01
+
+
+@pytest.mark.parametrize("pipeline", ["serial", "lockstep"])
+def test_a_hidden_target_is_predicted_where_the_camera_would_see_it(pipeline):
+    """The target steps at 1 s and is hidden from 1.1 s, while the gaze still turns the head
+    toward it: its predicted image point, from the camera twist of the controller's model
+    alone, stays where the true camera would see the (static) target, to a tenth of how far
+    that moved. (Until session 15 a lost point missed the frame ticks' prediction steps,
+    0.85 of the motion in the serial pipeline, and got the lockstep frame's replay on top of
+    its own steps, 1.8 of it.)"""
+    from vsdemo.config import load_run_config
+    from vsdemo.loop import ClosedLoop
+
+    cfg = load_run_config("gaze", assignments=[
+        "duration_s=2.0", *GAZE_LIGHT, f"camera.pipeline={pipeline}",
+        "target.moves=[{t_s: 1.0, position_m: [1.14, -0.23, 0.88], duration_s: 0.0}]",
+        "target.hidden_intervals_s=[[1.1, 2.0]]",
+    ])
+    loop = ClosedLoop(cfg)
+    gaps, truths = [], []
+    try:
+        while loop.t < 1.95:
+            # the truth at the state this tick reads (ground truth: the test's, never the loop's)
+            p = loop.true_camera_placement().actInv(loop.target_script.position(loop.t))
+            truth = p[:2] / p[2]
+            loop.step()
+            if loop.t > 1.25:  # the last frame that saw the target is in
+                point = loop.perception.target
+                assert not point.visible
+                gaps.append(np.hypot(point.x - truth[0], point.y - truth[1]))
+                truths.append(truth)
+    finally:
+        loop.close()
+    moved = np.max(np.linalg.norm(np.array(truths) - truths[0], axis=1))
+    assert moved > 0.02, moved  # the head turned while the target was hidden
+    assert max(gaps) < 0.1 * moved, (max(gaps), moved)
 
 
 def test_hand_pbvs_reaches_each_goal_despite_model_error():
@@ -50,6 +87,27 @@ def test_hand_pbvs_reaches_each_goal_despite_model_error():
     for tc in h["time_to_converge_s"]:
         assert tc is not None and tc < 5.0          # < 1 cm and < 0.03 rad within 5 s
     assert h["final_error"]["position_m"] < 0.01 and h["final_error"]["rotation_rad"] < 0.03
+
+
+def test_before_its_first_goal_the_hand_holds_where_it_is_seen():
+    """A first goal at 0.9 s, the pose from vision, the 0.5 rad modelling error: until the goal the
+    hand holds where the camera first sees it, within 1 cm (holding the model's start pose, off
+    by the error, moved the real hand 18 cm)."""
+    from vsdemo.config import load_run_config
+    from vsdemo.loop import ClosedLoop
+
+    cfg = load_run_config("hand_pbvs_model_error", assignments=[
+        "duration_s=1.0", "hand.goals=[{t_s: 0.9, position_m: [0.38, -0.25, 1.00], rpy_rad: [-2.886, -1.354, 2.726]}]"])
+    loop = ClosedLoop(cfg)
+    try:
+        start, moved = loop.true_hand_placement(), 0.0  # ground truth: the test's, not the loop's
+        while loop.t < 0.85:
+            loop.step()
+            moved = max(moved, float(np.linalg.norm(start.actInv(loop.true_hand_placement()).translation)))
+        assert not loop.monitor.fall.fell and loop.perception.link_pose.visible
+    finally:
+        loop.close()
+    assert moved < 0.01, moved
 
 
 def test_open_loop_reach_with_the_wrong_model_misses():

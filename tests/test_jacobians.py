@@ -232,29 +232,24 @@ def test_frame_quantities_are_computed_once_per_tick(robot, samples, frame_ids):
         assert err(value, first[name]) > 1e-3, name  # the new tick's value, not the old one
 
 
+def point_jacobian_world(s: RobotState, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
+    """(3, nv) Jacobian of the world velocity of a point fixed in a frame, from the frame's
+    LOCAL_WORLD_ALIGNED Jacobian (v_p = v_o + ω × r): the reference for the contact rows."""
+    J = s.jacobian(frame_id, WORLD_ALIGNED)
+    r = s.data.oMf[frame_id].rotation @ p_frame
+    return J[:3] - pin.skew(r) @ J[3:]
+
+
 def test_point_jacobian_world(robot, samples):
     rng = np.random.default_rng(SEED + 1)
     for q, v, s in samples:
         for fid, p in sole_corners_and_a_point(robot, rng):
             fd = central(lambda t: oMf_at(robot, along(robot, q, v, t), fid).act(p))
-            Jp = s.point_jacobian_world(fid, p)
+            Jp = point_jacobian_world(s, fid, p)
             assert Jp.shape == (3, robot.nv)
             assert err(Jp @ v, fd) <= TOL1
             # TEETH: the frame origin's velocity is not the point's.
             assert err(s.jacobian(fid, WORLD_ALIGNED)[:3] @ v, fd) > TEETH * TOL1
-
-
-def test_point_drift_world(robot, samples):
-    rng = np.random.default_rng(SEED + 2)
-    for q, v, s in samples:
-        for fid, p in sole_corners_and_a_point(robot, rng):
-            fd2 = second(lambda t: oMf_at(robot, along(robot, q, v, t), fid).act(p))
-            a = s.point_drift_world(fid, p)
-            assert err(a, fd2) <= tol2(fd2)
-            fd = central(lambda t: state_at(robot, along(robot, q, v, t), v).point_jacobian_world(fid, p) @ v)
-            assert err(a, fd) <= TOL1
-            # TEETH: the frame origin's classical acceleration is not the point's.
-            assert err(s.classical_drift(fid)[:3], fd2) > TEETH2 * tol2(fd2)
 
 
 # ----------------------------------------------------------------------------- orientation task
@@ -315,7 +310,7 @@ def test_contact_jacobian_rows_are_sole_corner_point_jacobians(robot, samples):
         for foot in contacts.feet:
             c = robot.contacts[foot]
             for p in c.corners_in_frame:
-                rows.append(s.point_jacobian_world(c.frame_id, p))
+                rows.append(point_jacobian_world(s, c.frame_id, p))
                 fd = central(lambda t: oMf_at(robot, along(robot, q, v, t), c.frame_id).act(p))
                 assert err(rows[-1] @ v, fd) <= TOL1
         expected = np.vstack(rows)
@@ -377,3 +372,47 @@ def test_inverse_dynamics_all_rows(robot, samples):
         assert err(pin.rnea(robot.model, data, q, v, qdd) + contacts.Jc.T @ f, expected) > 1e3 * 1e-9 * scale
         no_gravity = s.h - pin.computeGeneralizedGravity(robot.model, data, q)
         assert err(s.M @ qdd + no_gravity - contacts.Jc.T @ f, expected) > 1e3 * 1e-9 * scale
+
+
+# ----------------------------------------------------------------------------- task damping
+
+
+def test_every_task_damps_its_own_velocity_by_kd(robot):
+    """Eq. 12's damper in each task's residual r = ë* − drift: ë* has −kd ė with ė = J q̇, and
+    the drift (J̇q̇, L̇e Jp q̇) is quadratic in q̇, so flipping q̇ at the same q leaves
+    (r(q̇) − r(−q̇)) / 2 = −kd J q̇ exactly: the damping's sign and size, task by task."""
+    from vsdemo.perception import PointEstimate
+    from vsdemo.tasks import PostureTask
+    from vsdemo.tasks.ibvs import ImagePointTask
+    from vsdemo.tasks.pbvs import PoseTask
+
+    kp, kd, nv = 2.0, 3.0, robot.nv
+    rng = np.random.default_rng(SEED + 7)
+    q = pin.integrate(robot.model, robot.neutral_half_sitting(), 0.05 * rng.standard_normal(nv))
+    v = 0.5 * rng.standard_normal(nv)
+    cols = slice(0, nv)
+    pose = PoseTask("hand", robot.hand_frame_ids["right_hand"], kp, kd, 1.0, cols, nv, True, 0.0, 0.005)
+    pose.set_relative_pose(pin.SE3(pin.exp3(np.array([0.1, -0.05, 0.2])), np.array([0.03, -0.02, 0.05])))
+    gaze = ImagePointTask("gaze", robot.camera_frame_id, kp, kd, 1.0, cols, nv, (0.0, 0.0), True, 0.0, 0.005)
+    gaze.set_feature(PointEstimate(0.1, -0.08, 1.3, visible=True))
+    tasks = {
+        "com": CoMTask(kp, kd, 1.0, cols, robot_com(robot, q) + 0.01),
+        "posture": PostureTask(kp, kd, 1.0, cols, robot.neutral_half_sitting()[7:]),
+        "pbvs": pose,
+        "gaze": gaze,
+    }
+    plus, minus = RobotState(robot), RobotState(robot)
+    plus.update(q, v)
+    minus.update(q, -v)
+    for name, task in tasks.items():
+        o = task.objective(plus)
+        r_plus, J = o.r.copy(), (np.eye(nv)[task.cols] if o.identity else o.J.copy())
+        r_minus = task.objective(minus).r.copy()
+        damping = -kd * (J @ v)
+        assert np.max(np.abs(damping)) > 0.1, name  # TEETH: a damper large against the tolerance
+        assert err((r_plus - r_minus) / 2, damping) <= 1e-9, name
+
+
+def robot_com(robot, q) -> np.ndarray:
+    data = robot.model.createData()
+    return pin.centerOfMass(robot.model, data, q).copy()

@@ -208,12 +208,12 @@ def test_sigkill_mid_run_leaves_a_readable_log(tmp_path):
                 assert proc.poll() is None, "writer child died"
                 assert time.monotonic() < deadline, "writer child too slow"
                 time.sleep(0.005)
-            # Kill it while it writes the next chunk (a temp file exists), or after 3 s anyway.
-            deadline = time.monotonic() + 3.0
-            while time.monotonic() < deadline:
-                if any(p.name.endswith(".tmp") for p in log_dir.iterdir()):
-                    caught_writing = True
-                    break
+            # Kill it while it writes the next chunk (a temp file exists): polled without a
+            # pause, so that the write's window is not missed.
+            deadline = time.monotonic() + 20.0
+            while not caught_writing and time.monotonic() < deadline:
+                caught_writing = any(p.name.endswith(".tmp") for p in log_dir.iterdir())
+            assert caught_writing, "the writer child was never seen writing a chunk"
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
             t_kill = sim_t()  # the last row appended before the kill

@@ -78,10 +78,11 @@ def test_objective_is_the_weighted_least_squares_sum(robot):
     assert np.linalg.eigvalsh(problem.H).min() > 0  # strictly convex (regularizers)
 
 
-@pytest.mark.parametrize("solver,tol", [("daqp", 1e-8), ("osqp", None)])
+@pytest.mark.parametrize("solver,tol", [("daqp", 1e-9), ("osqp", None)])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_solution_satisfies_hard_constraints(robot, solver, tol, seed):
-    """Dynamics rows, foot accelerations, friction cones, normal forces: to 1e-8 with DAQP; with
+    """Dynamics rows, foot accelerations, friction cones, normal forces: with DAQP to 1e-9 of the
+    rows' magnitude, the weight mg (round-off: 4e-10 N measured, on forces of ~100 N); with
     OSQP to its stated tolerance eps_abs + eps_rel · max(|Ax|, |z|) (scaled by 10 for OSQP's
     internal Ruiz scaling, which measures residuals in its own units)."""
     ctrl, q0 = make_controller(robot, f"controller.solver={solver}")
@@ -102,7 +103,9 @@ def test_solution_satisfies_hard_constraints(robot, solver, tol, seed):
     mu = ctrl.cfg.contacts.friction_coefficient
     cone = np.concatenate([np.abs(F[:, 0]) - mu * F[:, 2], np.abs(F[:, 1]) - mu * F[:, 2]])
     normal = ctrl.cfg.contacts.min_normal_force_N - F[:, 2]
-    if tol is None:
+    if tol is not None:
+        tol *= robot.mass * 9.81
+    else:
         # OSQP stops at ‖Ax − z‖∞ ≤ eps_abs + eps_rel · max(‖Ax‖∞, ‖z‖∞) on its scaled problem;
         # measured back in physical units, allow 10× that with the rows' magnitude (~mg).
         eps = ctrl.cfg.osqp_eps

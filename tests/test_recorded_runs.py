@@ -268,6 +268,50 @@ def test_a_scenario_with_its_task_or_constraint_off_fails_and_says_so():
         "hand: the task was off (hand.enabled: false), its criteria cannot be met"]
 
 
+def test_a_standing_run_that_sways_or_slips_fails():
+    """stand's own criteria: a CoM support margin under 2 cm, more than 5 mm of foot slip or a QP
+    failure fails the run; a scenario that moves on purpose is not held to the margin."""
+    from vsdemo.scenarios import SCENARIOS
+
+    def failures(scenario="stand", **fields):
+        summary = {"scenario": scenario, "fell": False, "complete": True, "sim_time_s": 10.0, "qp_failures": 0,
+                   "min_support_margin_m": 0.05, "max_foot_slip_m": 0.001, **fields}
+        return SCENARIOS["stand"].balance_failures(summary)
+
+    assert failures() == []
+    assert failures(min_support_margin_m=0.01) == ["CoM support margin 0.01 m < 0.02 m"]
+    assert failures(max_foot_slip_m=0.006) == ["foot slip 0.0060 m > 0.005 m"]
+    assert failures(qp_failures=2) == ["2 QP failures"]
+    assert failures("push", min_support_margin_m=0.01, max_foot_slip_m=0.006) == []
+
+
+def test_a_feature_one_pixel_past_its_bound_fails():
+    from vsdemo.scenarios import VisibilityScenario
+
+    summary = {"scenario": "fov", "fell": False, "qp_failures": 0, "sim_time_s": 8.0, "complete": True,
+               "tasks": {"gaze": {"enabled": True, "time_to_converge_s": [], "move_times_s": []}},
+               "constraints": {"fov": {"enabled": True, "max_violation_px": 1.0, "features": ["target", "landmark"]}}}
+    assert VisibilityScenario.success_failures(summary) == ["fov: a feature went 1.0 px past its bound"]
+    summary["constraints"]["fov"]["max_violation_px"] = 0.0
+    assert VisibilityScenario.success_failures(summary) == []
+
+
+def test_an_unseen_target_is_not_converged():
+    """time_to_converge: NaN errors (the target not seen) break a converged run, as errors above
+    the threshold do; converged means below it for CONVERGED_HOLD_S."""
+    from vsdemo.scenarios import CONVERGED_HOLD_S, convergence_times, time_to_converge
+
+    t = np.arange(0.0, 4.0, 0.005)
+    err = np.where(t < 1.5, 0.1, 0.001)
+    assert time_to_converge(t, err, 1.0, 4.0, 0.01) == pytest.approx(0.5)
+    hidden = err.copy()
+    hidden[(t >= 1.0) & (t < 2.5)] = np.nan  # hidden until 2.5 s: not converged before it is seen
+    assert time_to_converge(t, hidden, 1.0, 4.0, 0.01) == pytest.approx(1.5)
+    assert time_to_converge(t, hidden, 1.0, 2.5 + CONVERGED_HOLD_S / 2, 0.01) is None  # seen too briefly
+    assert time_to_converge(t, np.full_like(t, np.nan), 0.0, 4.0, 0.01) is None
+    assert convergence_times(t, hidden, [0.0, 1.0, 9.0], 0.01) == [None, pytest.approx(1.5)]
+
+
 def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
     from vsdemo.headless import compare
 

@@ -16,7 +16,6 @@ difference at two step sizes, i.e. no feature switch of the polytopes within the
   differences), tolerance 1e-4 · max(1, |d̈|) (observed ≤ 2e-5): nothing else is neglected.
 """
 
-import time
 
 import numpy as np
 import pinocchio as pin
@@ -337,32 +336,27 @@ def test_penetration_does_not_crash(robot, sc, state, hand_chest_configs):
         assert sc.active[k] and rows.lower[k] > 0 and np.all(np.isfinite(rows.A))
 
 
-# ----------------------------------------------------------------------------- cost
-
-
-def _cost_us(fn, n=200, reps=7):
-    """CPU time per call [µs], min and median over ``reps`` batches (process time: robust to the
-    other jobs of a shared machine, unlike wall time)."""
-    fn()
-    batches = []
-    for _ in range(reps):
-        t0 = time.process_time()
-        for _ in range(n):
-            fn()
-        batches.append((time.process_time() - t0) / n * 1e6)
-    return min(batches), float(np.median(batches))
-
-
-def test_cost_per_call(robot, sc, state, hand_chest_configs):
-    """Printed, not asserted (the machine is shared and noisy): CPU µs per call, min / median."""
-    v = _v_arm(robot, 7)
-    state.update(robot.neutral_half_sitting(), v)
-    lines = [f"distances only, {sc.rows} pairs: %.0f / %.0f us" % _cost_us(lambda: sc.compute_distances(state))]
-    sc.constraint(state)
-    lines.append(f"constraint(), {int(sc.active.sum())} active: %.0f / %.0f us" % _cost_us(lambda: sc.constraint(state)))
+def test_a_pair_coal_cannot_answer_is_free_for_that_tick_only(robot, sc, state, hand_chest_configs, monkeypatch):
+    """A NaN distance (coal could not answer) makes its pair invalid, its row free, that tick;
+    the next tick's answer makes it valid again, whether or not the pair is near."""
     k, configs = hand_chest_configs
-    state.update(configs[0.01], v)
+    state.update(configs[0.01], np.zeros(robot.nv))  # pair k within d_i, its row acting
+    far = next(j for j, d in enumerate(sc.compute_distances(state)) if d > sc.d_i)
+    compute = pin.computeDistances
+
+    def coal_fails_on(pairs):
+        def failing(geom_model, geom_data):
+            compute(geom_model, geom_data)
+            for j in pairs:
+                geom_data.distanceResults[j].min_distance = float("nan")
+        return failing
+
+    monkeypatch.setattr(pin, "computeDistances", coal_fails_on([k, far]))
+    rows = sc.constraint(state)
+    assert not sc.valid[k] and not sc.valid[far] and not sc.active[k] and rows.lower[k] == -INF
+    monkeypatch.setattr(pin, "computeDistances", compute)
     sc.constraint(state)
-    lines.append(f"constraint(), {int(sc.active.sum())} active: %.0f / %.0f us" % _cost_us(lambda: sc.constraint(state)))
-    lines.append(f"distance_terms(), all {sc.rows} pairs: %.0f / %.0f us" % _cost_us(lambda: sc.distance_terms(state)))
-    print("\nself-collision cost per call (min / median): " + "; ".join(lines))
+    assert sc.valid[k] and sc.valid[far] and sc.active[k]
+
+
+# ----------------------------------------------------------------------------- cost

@@ -370,7 +370,8 @@ def test_ui_in_a_real_browser(browser_ui):
     for task, gains in s.gains.items():  # every gain in the loop is still finite and in its range
         assert all(lo <= v <= hi for v, (lo, hi) in zip(gains, gain_ranges(task))), s.gains
     poll(lambda: app.gain_task.value in app._gains and math.isfinite(app.k_slider.value)
-         and app.zeta_slider.value >= 0, 10, "the UI to show valid values again")
+         and gain_ranges(app.gain_task.value)[1][0] <= app.zeta_slider.value <= gain_ranges(app.gain_task.value)[1][1],
+         10, "the UI to show valid values again")
 
     # --- a constraint checkbox switches the constraint in the loop (live: no rebuild).
     build = ui.snapshot().build

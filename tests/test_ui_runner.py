@@ -96,6 +96,24 @@ def test_bad_values_from_a_client_change_nothing(occlusion_runner):
     assert r.toggles()["model_error"] is None and r.toggles()["hand"] is None
 
 
+def test_client_targets_and_pushes_are_clamped_or_refused():
+    """A target (or hand goal) position is clamped into TARGET_BOX_M on every axis, both ends; a
+    push keeps its direction with its norm capped at PUSH_MAX_N; anything not 3 finite numbers
+    is refused (None)."""
+    from vsdemo.ui.commands import PUSH_MAX_N, TARGET_BOX_M, clamp_push, clamp_target
+
+    low = [lo for lo, _ in TARGET_BOX_M]
+    high = [hi for _, hi in TARGET_BOX_M]
+    assert np.array_equal(clamp_target([-1e3, -1e3, -1e3]), low)
+    assert np.array_equal(clamp_target([1e3, 1e3, 1e3]), high)
+    assert np.array_equal(clamp_target([0.5, -0.2, 1.0]), [0.5, -0.2, 1.0])
+    f = clamp_push([3e3, -4e3, 0.0])
+    assert np.linalg.norm(f) == pytest.approx(PUSH_MAX_N) and np.allclose(f / np.linalg.norm(f), [0.6, -0.8, 0.0])
+    assert np.array_equal(clamp_push([0.0, 60.0, 0.0]), [0.0, 60.0, 0.0])
+    for bad in ("abc", [1.0, 2.0], [math.nan, 0.0, 1.0], [math.inf, 0.0, 0.0], None):
+        assert clamp_target(bad) is None and clamp_push(bad) is None
+
+
 def test_gains_are_clamped_into_their_ranges(occlusion_runner):
     r = occlusion_runner
     r.commands.set(("gains", "gaze"), (1e6, -1.0, 50.0))

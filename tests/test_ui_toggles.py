@@ -21,7 +21,8 @@ from vsdemo.config import load_run_config
 from vsdemo.ui.commands import Commands
 from vsdemo.ui.served import free_port, wait_for
 from vsdemo.ui.snapshot import Snapshot
-from vsdemo.ui.viser_app import SHADOWS, TOGGLE_ACK_S, App
+from vsdemo.ui import viser_app
+from vsdemo.ui.viser_app import SHADOWS, App
 
 
 def _encode(message) -> bytes:
@@ -47,7 +48,9 @@ def app():
     server.stop()
 
 
-def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app):
+def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app, monkeypatch):
+    ack_s = 3.0  # TOGGLE_ACK_S, longer: the click's round trip must fit in it on a loaded machine
+    monkeypatch.setattr(viser_app, "TOGGLE_ACK_S", ack_s)
     app, port = app
     before = {"self_collision": True, "occlusion": True, "fov": False, "gaze": True}
     app._show_toggles(before)
@@ -70,14 +73,15 @@ def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app):
         stream.start()
         try:
             click = _messages.GuiUpdateMessage(box._impl.uuid, {"value": False})
+            t_click = time.monotonic()
             ws.send(_encode(click))
             settings = {}
             wait_for(lambda: settings.update(app.commands.take()[0]) or "self_collision" in settings, 10,
-                     "the click to become a command")
+                     "the click to become a command", interval_s=0.01)
             assert settings["self_collision"] is False
             assert box.value is False  # the older snapshots do not flip it back...
-            time.sleep(TOGGLE_ACK_S + 0.2)
-            assert box.value is True  # ...but the loop's state wins once TOGGLE_ACK_S has passed
+            wait_for(lambda: box.value is True, ack_s + 10, "the loop's state to be shown", interval_s=0.01)
+            assert time.monotonic() - t_click >= ack_s  # ...but the loop's state wins once TOGGLE_ACK_S has passed
         finally:
             stop.set()
             stream.join()

@@ -138,16 +138,19 @@ def test_lost_feature_fades_out_and_back(robot, sample):
 
 
 def test_a_point_predicted_out_to_infinity_stays_unknown_without_raising():
-    """Out of sight, a point predicted under a turning camera at a depth clamped near zero runs
-    off toward infinity; far off it becomes unknown (it overflowed, then raised ValueError on the
-    infinite point and stopped the loop), and the gaze task takes it for no feature."""
-    p = PointEstimate(0.5, 0.2, 1e-3)
-    twist = np.array([1.0, 0.0, 1.0, 0.0, 2.0, 0.0])  # toward the point and turning: ẋ ~ 1/Z
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no overflow on the way either
-        for _ in range(200):
-            p.predict(twist, 0.005)
-    assert np.isnan([p.x, p.y, p.Z]).all()
+    """Out of sight, a point predicted under a camera turning away runs off toward infinity, one
+    under a camera moving onto it toward a zero depth; either becomes unknown (far off it
+    overflowed, then raised ValueError on the infinite point and stopped the loop), and the
+    gaze task takes it for no feature."""
+    turning = np.array([0.0, 0.0, 0.0, 0.0, 2.0, 0.0])
+    onto = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # 1 m/s along the optical axis
+    for start, twist, steps in (((0.5, 0.2, 2.0), turning, 300), ((0.05, 0.02, 0.5), onto, 120)):
+        p = PointEstimate(*start)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no overflow on the way either
+            for _ in range(steps):
+                p.predict(twist, 0.005)
+        assert np.isnan([p.x, p.y, p.Z]).all(), start
     task = ImagePointTask("gaze", 0, 1.0, 1.0, 1.0, slice(0, 6), 6, (0.0, 0.0), True, 0.0, 0.005)
     task.set_feature(PointEstimate(p.x, p.y, p.Z, visible=True))
     assert not task.has_feature()
@@ -157,6 +160,68 @@ def test_a_point_predicted_out_to_infinity_stays_unknown_without_raising():
     assert not seen.visible and seen.x == 0.1
     seen.predict(twist, 0.005)
     assert np.isfinite([seen.x, seen.y, seen.Z]).all()
+
+
+def exact_image_point(p_camera0: np.ndarray, twist: np.ndarray, t: float) -> np.ndarray:
+    """(x, y, Z) at time t of a static point, p_camera0 in the camera frame at t = 0, seen by a
+    camera moving with the constant LOCAL twist ``twist``."""
+    p = pin.exp6(pin.Motion(twist * t)).actInv(p_camera0)
+    return np.array([p[0] / p[2], p[1] / p[2], p[2]])
+
+
+def test_a_predicted_point_follows_the_camera_motion():
+    """Between frames (hold: predict) eq. 19 and Ż integrated under the camera's twist: a static
+    point's predicted (x, y, Z) matches the exact projection after 1 s of a turning and
+    translating camera, to the Euler steps' first order (halving the step halves the gap)."""
+    twist = np.array([0.05, -0.03, 0.1, 0.1, 0.3, -0.2])  # LOCAL [v; ω]
+    p0 = np.array([0.2, -0.1, 1.5])
+    exact = exact_image_point(p0, twist, 1.0)
+    assert np.linalg.norm(exact[:2] - p0[:2] / p0[2]) > 0.2  # the point moved across the image
+    gaps = []
+    for dt in (0.005, 0.0025):
+        point = PointEstimate(*(p0[:2] / p0[2]), p0[2])
+        for _ in range(round(1.0 / dt)):
+            point.predict(twist, dt)
+        gaps.append(np.max(np.abs([point.x, point.y, point.Z] - exact)))
+    assert gaps[0] < 5e-3 and gaps[1] / gaps[0] == pytest.approx(0.5, abs=0.05), gaps
+
+
+def test_a_lockstep_frame_is_brought_to_the_present_for_the_points_it_sees():
+    """A frame taken k ticks ago (the lockstep pipeline's) sets the points it sees to their
+    measurements, then predicts them on with the camera twists since; a point it misses keeps
+    the prediction it had (already at this tick), instead of getting those twists twice."""
+    from types import SimpleNamespace
+
+    from vsdemo.camera import PinholeCamera
+    from vsdemo.perception import Perception
+
+    class Scripted:
+        def __init__(self, measurement):
+            self.measurement = measurement
+
+        def detect(self, rgb, depth_m, hsv):
+            return self.measurement
+
+    dt, twist = 0.005, np.array([0.0, 0.0, 0.0, 0.0, 0.3, 0.0])
+    camera = PinholeCamera.from_horizontal_fov(160, 120, 1.0, 0.01, 10.0)
+    seen = TargetMeasurement(detected=True, x=0.1, y=-0.05, Z_m=1.2)
+    perception = Perception(camera, 30.0, dt, {"seen": Scripted(seen), "lost": Scripted(TargetMeasurement(detected=False))},
+                            0.0, "predict", 0)
+    lost = perception.points["lost"]
+    lost.x, lost.y, lost.Z = 0.3, 0.1, 2.0
+    twists = [twist] * 6
+    for v_camera in twists:  # the ticks since the frame, this one included
+        perception.between_frames(v_camera)
+    lost_before = (lost.x, lost.y, lost.Z)
+    perception.process(SimpleNamespace(rgb=np.zeros((120, 160, 3), np.uint8), depth_m=None), 0.0,
+                       twists_since=twists)
+    expected = PointEstimate(seen.x, seen.y, seen.Z_m)
+    for v_camera in twists:
+        expected.predict(v_camera, dt)
+    point = perception.points["seen"]
+    assert point.visible and (point.x, point.y, point.Z) == (expected.x, expected.y, expected.Z)
+    assert point.x != seen.x  # the twists moved it
+    assert not lost.visible and (lost.x, lost.y, lost.Z) == lost_before
 
 
 def pose_error(robot, q, T_world_goal, frame_id):

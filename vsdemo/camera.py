@@ -158,9 +158,9 @@ class PinholeCamera:
 
         Built from fx, fy, cx, cy, near, far so that an image rendered with it, read top row
         first, has u = fx*X/Z + cx and v = fy*Y/Z + cy (before TinyRenderer's row offset):
-        P00 = 2fx/W, P02 = 1 - 2cx/W, P11 = 2fy/H, P12 = 2cy/H - 1, usual depth rows. For a
-        centred principal point it equals computeProjectionMatrixFOV(degrees(fov_y), W/H, near,
-        far). ``cy_shift_px`` renders with cy + cy_shift_px (used only by vsdemo.render to undo
+        P00 = 2fx/W, P02 = 1 - 2cx/W, P11 = 2fy/H, P12 = 2cy/H - 1, usual depth rows. For square
+        pixels and a centred principal point it equals computeProjectionMatrixFOV(degrees(fov_y),
+        W/H, near, far). ``cy_shift_px`` renders with cy + cy_shift_px (used only by vsdemo.render to undo
         TinyRenderer's one-row offset).
         """
         W, H = float(self.width), float(self.height)

@@ -127,11 +127,13 @@ class ClosedLoop:
                 raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {h.hand!r}")
             self.hand_frame_id = robot.hand_frame_ids[h.hand]
             self.hand_goals = [(g.t_s, hand_goal_pose(g.position_m, g.rpy_rad)) for g in h.goals]
-            if self.hand_goals and self.hand_goals[0][0] > 0.0:
-                # Until the first goal's time the hand holds where it starts (the model's pose):
-                # the first goal applied from t = 0 yanked the arm at the first ticks (self_collision:
-                # q̈ up to 228 rad/s², 4.7 mm of foot slip in 15 ms).
-                self.hand_goals.insert(0, (0.0, self.controller.state.placement(self.hand_frame_id).copy()))
+            # Until the first goal's time the hand holds where it starts: the first goal applied
+            # from t = 0 yanked the arm at the first ticks (self_collision: q̈ up to 228 rad/s²,
+            # 4.7 mm of foot slip in 15 ms). Where it starts is the model's pose; with the pose
+            # from vision, the first measured one replaces it (with a modelling error the two
+            # differ by the error, and holding the model's pose moved the real hand by it).
+            self.hand_hold = self.controller.state.placement(self.hand_frame_id).copy()
+            self._hold_until_seen = h.pose_source == "vision"
             self.hand = PoseTask(
                 "hand", self.hand_frame_id, h.kp, h.kd, h.weight, self.controller.qdd_cols,
                 robot.nv, h.use_Le_dot, h.fade_s, self.dt, h.max_pull_m_s2, h.max_pull_rad_s2,
@@ -204,8 +206,8 @@ class ClosedLoop:
 
     def hand_goal(self, t: float) -> pin.SE3:
         """The goal frame d of the hand task at time t: the last goal whose t_s has passed (before
-        a scenario's first goal, the hand's start pose, inserted at t = 0)."""
-        goal = self.hand_goals[0][1]
+        a scenario's first goal, the hold pose: where the hand starts)."""
+        goal = self.hand_hold
         for t_s, T in self.hand_goals:
             if t >= t_s:
                 goal = T
@@ -260,11 +262,9 @@ class ClosedLoop:
                                                   pin.SE3(T_world_hand_model) if T_world_hand_model is not None else None)
         if previous is not None:
             frame, t, T_cam, T_hand = previous
-            p.process(self.renderer.result(frame), t, T_cam, T_hand)
-            for v_camera in self._twists_since:  # bring the frame's estimate to the present
-                p.between_frames(v_camera)
+            p.process(self.renderer.result(frame), t, T_cam, T_hand, twists_since=self._twists_since)
             self.camera_frame_this_tick, self.camera_image_age_s = True, self.t - t
-        self._twists_since = []
+        self._twists_since = []  # the twists after the frame just submitted
 
     def _frame_due(self) -> bool:
         if self.renderer is None:
@@ -279,19 +279,22 @@ class ClosedLoop:
         T_world_hand_model = s.placement(self.hand_frame_id) if self.hand is not None else None
         self.camera_frame_this_tick, self.camera_image_age_s = False, math.nan
         if self.perception is not None:
+            # Every point is predicted to this tick, frame or not; a frame then corrects the
+            # points it sees, and the ones it misses keep their prediction.
+            v_camera = s.twist(self.robot.camera_frame_id)  # LOCAL, cached for the tick
+            self.perception.between_frames(v_camera)
+            if self.renderer is not None:
+                self._twists_since.append(v_camera)
             if self._frame_due():
                 self._take_frame(T_world_camera_model, T_world_hand_model)
-            else:
-                v_camera = s.twist(self.robot.camera_frame_id)  # LOCAL, cached for the tick
-                self.perception.between_frames(v_camera)
-                if self.renderer is not None:
-                    self._twists_since.append(v_camera)
         hand_pose = None
         if self.hand is not None:
             if self.cfg.hand.pose_source == "model":  # open loop: the model's forward kinematics
                 hand_pose = T_world_hand_model
             elif self.perception.link_pose.visible:
                 hand_pose = self.perception.link_pose.current(T_world_hand_model)
+                if self._hold_until_seen:  # the hold pose: where the hand is first seen
+                    self.hand_hold, self._hold_until_seen = hand_pose.copy(), False
             goal = self.hand_goal(self.t)
             self.hand.set_relative_pose(goal.actInv(hand_pose) if hand_pose is not None else None)
         if self.fov is not None:
@@ -315,7 +318,7 @@ class ClosedLoop:
         state = self.sim.read_state()
         state.t = self.t
         q, v = state.q.copy(), state.v
-        if cfg.sim.command == "position":
+        if cfg.sim.command == "position":  # the joints' state is the references the servos track
             v = v.copy()
             q[7:], v[6:] = self.q_ref, self.v_ref
         else:

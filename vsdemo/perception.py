@@ -4,7 +4,8 @@ feature estimate between frames.
 Frame schedule: a frame is taken at the first control tick at or after each multiple of
 1 / rate_hz (lock-step with sim time, so headless runs are deterministic); it is rendered from
 the simulator's state at the start of that tick and used in the same tick (latency: 0 to one
-control period). Between frames the image point is PREDICTED with the camera's own motion
+control period; the lockstep pipeline, ``camera.pipeline``, uses it one frame later, its points
+predicted on to the present with the camera twists since). Between frames the image point is PREDICTED with the camera's own motion
 (``vision.hold: predict``): x, y, Z are integrated with eq. 7 and 19 using the camera twist
 from the controller's model (encoders + base estimate), never from ground truth; ``zoh`` holds
 the last measurement instead. A frame without a detection flags the feature lost.
@@ -13,6 +14,7 @@ the last measurement instead. A frame without a detection flags the feature lost
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +28,7 @@ from .vision import ColorBlobDetector, TargetMeasurement, to_hsv
 
 
 MAX_PREDICTED_XY = 100.0  # normalized image coordinates (89.4° off the optical axis): no longer a view
+MIN_PREDICTED_Z_M = 0.01  # a point predicted closer than this to the camera is no longer a view either
 
 
 @dataclass
@@ -57,8 +60,9 @@ class PointEstimate:
     def predict(self, v_camera: np.ndarray, dt: float) -> None:
         """One Euler step of a static point's image motion under camera twist v_camera (LOCAL).
 
-        A point long out of sight may be predicted off toward infinity (the camera turning away,
-        a depth clamped near zero): beyond MAX_PREDICTED_XY it becomes unknown (NaN) until it is
+        A point long out of sight may be predicted off toward infinity (the camera turning away)
+        or onto the camera (a depth going to zero, where eq. 17's 1/Z explodes): beyond
+        MAX_PREDICTED_XY, or closer than MIN_PREDICTED_Z_M, it becomes unknown (NaN) until it is
         seen again, which the tasks take for no feature (the prediction overflowed there, then
         raised on the infinite point and stopped the loop)."""
         if not (math.isfinite(self.x) and math.isfinite(self.y) and math.isfinite(self.Z)):
@@ -66,8 +70,8 @@ class PointEstimate:
         xdot, ydot, Zdot = point_feature_rates(self.x, self.y, self.Z, v_camera)
         self.x += xdot * dt
         self.y += ydot * dt
-        self.Z = max(self.Z + Zdot * dt, 1e-3)
-        if not (abs(self.x) < MAX_PREDICTED_XY and abs(self.y) < MAX_PREDICTED_XY):
+        self.Z += Zdot * dt
+        if not (abs(self.x) < MAX_PREDICTED_XY and abs(self.y) < MAX_PREDICTED_XY and self.Z >= MIN_PREDICTED_Z_M):
             self.x = self.y = self.Z = math.nan
 
 
@@ -157,8 +161,14 @@ class Perception:
         return frame_due(tick, self.dt, self.frames, self.rate_hz)
 
     def process(self, image: CameraImage, t: float, T_world_camera_model: pin.SE3 | None = None,
-                T_world_link_model: pin.SE3 | None = None) -> None:
-        """A new frame: detect every sphere and the marker (with seeded pixel noise)."""
+                T_world_link_model: pin.SE3 | None = None, twists_since: Sequence[np.ndarray] = ()) -> None:
+        """A new frame, taken at time ``t``: detect every sphere and the marker (with seeded pixel
+        noise). The points it sees are set to their measurements; the others keep their
+        prediction, which :meth:`between_frames` has already brought to this tick.
+
+        ``twists_since``: the camera twists of the ticks after the frame's, up to this one (the
+        lockstep pipeline's frame is one frame old): the points this frame sees are predicted on
+        with them, to the present."""
         self.frames += 1
         self.last_image = image
         hsv = to_hsv(image.rgb)  # one conversion for every colour looked for
@@ -171,7 +181,11 @@ class Perception:
                 m.x, m.y = (float(c) for c in self.camera.pixel_to_normalized(m.u_px, m.v_px))
             if not m.detected:
                 self.lost_frames[name] += 1
-            self.points[name].correct(m, t)
+            point = self.points[name]
+            point.correct(m, t)
+            if point.visible and self.hold == "predict":
+                for v_camera in twists_since:
+                    point.predict(v_camera, self.dt)
             self.measurements[name] = m
         if self.marker is not None:
             noise = self.rng.normal(0.0, self.noise_std_px, size=(len(self.marker.detectors), 2))
@@ -182,6 +196,8 @@ class Perception:
             self.last_marker_pose = pose
 
     def between_frames(self, v_camera: np.ndarray) -> None:
+        """Every point one control period on, under the camera twist of this tick (LOCAL): called
+        every tick, before a frame's correction."""
         if self.hold == "predict":
             for point in self.points.values():
                 point.predict(v_camera, self.dt)

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-INF = 1e20  # "no bound": finite so that both solvers accept it
+INF = 1e20  # "no bound": finite, so that sums and differences of bounds never meet inf − inf; below
+            # both solvers' own infinity (1e30), a bound no solution comes near (DAQP took the same
+            # time on the controller's QPs with 1e30 or np.inf, session 15)
 _INACTIVE = ("inactive",)  # QPLayout._written marker of a disabled constraint's rows
 
 

@@ -9,9 +9,10 @@ Conventions (pinocchio's): v = [base linear, base angular (both in the BASE fram
 A frame's Jacobian in the LOCAL frame maps v to the frame's twist [v; w] in its own frame; in
 LOCAL_WORLD_ALIGNED, to the velocity of its origin and its angular velocity, both in world axes.
 "Drift" is the frame/CoM acceleration at zero joint acceleration (the J̇ q̇ term). For a frame in
-LOCAL it is pinocchio's *spatial* acceleration (no ω × v term), which is what eq. 8/14 need; the
-classical acceleration of a point (LOCAL_WORLD_ALIGNED) includes ω × v and is what contact points
-and the CoM need.
+LOCAL it is pinocchio's *spatial* acceleration (no ω × v term), the derivative of the LOCAL twist:
+what eq. 8/14 need, and what a foot's 6D contact rows need (they hold that twist at zero). The
+classical acceleration of a point (LOCAL_WORLD_ALIGNED) includes ω × v: the acceleration of the
+point itself, what the base orientation task and the CoM (pinocchio's own) use.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .features import skew
 from .robot import Robot
 
 LOCAL = pin.ReferenceFrame.LOCAL
@@ -95,17 +95,3 @@ class RobotState:
     def classical_drift(self, frame_id: int, ref=WORLD_ALIGNED) -> np.ndarray:
         """J̇ q̇ as the classical acceleration of the frame origin (includes ω × v)."""
         return self._frame("a_classical", frame_id, ref, pin.getFrameClassicalAcceleration)
-
-    def point_jacobian_world(self, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
-        """(3, nv) Jacobian of the world velocity of a point fixed in a frame."""
-        J = self.jacobian(frame_id, WORLD_ALIGNED)
-        r = self.data.oMf[frame_id].rotation @ p_frame
-        return J[:3] - skew(r) @ J[3:]
-
-    def point_drift_world(self, frame_id: int, p_frame: np.ndarray) -> np.ndarray:
-        """Classical acceleration of a point fixed in a frame at qdd = 0, world axes."""
-        a = self.classical_drift(frame_id)
-        w = self.twist(frame_id, WORLD_ALIGNED)[3:]
-        r = self.data.oMf[frame_id].rotation @ p_frame
-        return a[:3] + np.cross(a[3:], r) + np.cross(w, np.cross(w, r))
-

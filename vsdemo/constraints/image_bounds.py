@@ -14,7 +14,10 @@ row of eq. 31:
 At e_k = e_i the feature may still approach by ξ − ξ_off per step; at e_s it must recede by ξ_off;
 PAST e_s the right-hand side is negative and keeps pushing it back: the row stays active
 exactly when it matters most, as the paper's condition e_k > e_i implies (dropping the row
-past e_s would free the feature where it is already too far). A lower bound is an
+past e_s would free the feature where it is already too far). The ratio is clipped at −1, as
+the self-collision dampers' is: a point found deep past e_s (the constraint switched on with
+the wall in view) is asked to recede by at most ξ + ξ_off per step, not by a step that grows
+with its depth (150 px past the occlusion bound asked 4.3 /s in one step). A lower bound is an
 upper bound with both sides negated. ξ and ξ_off are displacements per control step in
 normalized image units. Rows keep a fixed count; inactive rows (feature outside the interactive
 zone, lost, or behind the camera: Z ≤ 0) get an infinite bound. Bounds are given in pixels and
@@ -37,16 +40,16 @@ from ..camera import PinholeCamera, points_in_camera
 from ..features import point_acceleration_terms
 from ..qp import INF, Constraint
 from ..state import LOCAL, RobotState
-from .base import RowConstraint
+from .base import RowConstraint, damper_ratio
 
 
 def avoidance_rhs(e_k: float, e_bar: float, delta_s: float, delta_i: float, xi: float, xi_off: float):
     """Right-hand side of eq. 30 for one row: ξ (e_k − e_s)/(e_i − e_s) − ξ_off while the row acts
-    (e_k > e_i), None otherwise (NaN e_k included)."""
-    e_s, e_i = e_bar - delta_s, e_bar - delta_i
-    if not (e_k > e_i and math.isfinite(e_k)):
+    (e_k > e_i), the ratio clipped at −1; None otherwise (NaN e_k included)."""
+    d = e_bar - e_k  # the distance to the bound, whose damper this is
+    if not (d < delta_i and math.isfinite(d)):
         return None
-    return xi * (e_k - e_s) / (e_i - e_s) - xi_off
+    return xi * damper_ratio(d, delta_s, delta_i) - xi_off
 
 
 class ImageBoundsBase(RowConstraint):

@@ -7,8 +7,10 @@ capped so that it vanishes at d_s:
     q̇ + Δt q̈ ≥ −ξ (d − d_s)/(d_i − d_s)      (lower limit, d = q − q_min)
     q̇ + Δt q̈ ≤  ξ (d − d_s)/(d_i − d_s)      (upper limit, d = q_max − q)
 
-Past d_s the right-hand side changes sign and pushes the joint back. Velocity limits:
-|q̇ + Δt q̈| ≤ q̇_max. All are bounds on the joint part of q̈.
+Past d_s the right-hand side changes sign and pushes the joint back, at most at the velocity
+limit (the other dampers clip the ratio at −1, ``constraints.base.damper_ratio``; these are
+written affine in q, vectorized over the joints). Velocity limits: |q̇ + Δt q̈| ≤ q̇_max. All are
+bounds on the joint part of q̈.
 """
 
 from __future__ import annotations

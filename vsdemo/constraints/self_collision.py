@@ -75,7 +75,7 @@ from ..config import ConfigError
 from ..qp import INF, Constraint
 from ..robot import Robot
 from ..state import RobotState
-from .base import RowConstraint
+from .base import RowConstraint, damper_ratio
 
 # coal's default 1e-6 stops GJK early: the distance is then off by up to ~1e-6 m, and its finite
 # differences (h = 1e-6) by up to 0.65 against nᵀ(J_b − J_a); with 1e-10 they agree to 1e-8.
@@ -261,9 +261,10 @@ class SelfCollision(RowConstraint):
         d = [res.min_distance for res in self._results]
         self.distances_m[:] = d
         self._witness = [None] * self.rows
-        if not all(x == x for x in d):  # a NaN distance: that pair is treated as invalid (row free)
+        finite = [x == x for x in d]
+        self.valid[:] = finite  # this tick's answers (_evaluate also checks the witness points)
+        if not all(finite):  # a NaN distance: that pair is treated as invalid (row free)
             d = [x if x == x else np.inf for x in d]
-            self.valid[:] = [x == x for x in self.distances_m.tolist()]
         return d
 
     def _evaluate(self, state: RobotState, indices: list[int]) -> tuple[list[int], list[float], list[float]]:
@@ -343,9 +344,8 @@ class SelfCollision(RowConstraint):
                 self._rows_set = False
         else:
             good, drifts, rates = self._evaluate(state, near)
-            d_s, span, xi, dt = self.d_s, self.d_i - self.d_s, self.xi, self.dt
+            d_s, d_i, xi, dt = self.d_s, self.d_i, self.xi, self.dt
             for k, drift, rate in zip(good, drifts, rates):
-                ratio = max((d[k] - d_s) / span, -1.0)
-                lo[k] = (-xi * ratio - rate) / dt - drift
+                lo[k] = (-xi * damper_ratio(d[k], d_s, d_i) - rate) / dt - drift
                 active[k] = True
         return self._constraint
