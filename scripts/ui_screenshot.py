@@ -7,7 +7,8 @@ Serves the UI (vsdemo.ui.run_ui, its loop in a child process as in ``python app.
 free local port, opens it in Debian's headless Chromium (/usr/bin/chromium driven by Python
 Playwright; no browser is downloaded), presses "Play script" (if the scenario has a target) so
 that the gaze has something to do, and saves the page ``--at`` simulated seconds later.
-Needs ``apt-get install chromium`` and ``pip install playwright``.
+Needs ``apt-get install chromium`` and the test requirements (``pip install -r requirements-test.txt``:
+the pinned playwright; never ``playwright install``).
 """
 
 from __future__ import annotations

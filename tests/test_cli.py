@@ -65,6 +65,15 @@ BAD_INPUTS = [
      "push.force_N: its norm must be at most 300 N, got 1e+30"),
     (["--list-scenarios", "--headless"], "--list-scenarios: takes no other option"),
     (["--headless", "--out", ""], "argument --out: an empty path (to record here, say --out .)"),
+    (["--headless", "--scenario", "gaze", "--set", "camera.rate_hz=1000", "--out", "{tmp}/o"],
+     "camera.rate_hz: at most one frame per control period (200 Hz), got 1000"),
+    (["--headless", "--robot", "../robots/jvrc1", "--out", "{tmp}/o"], "unknown robot '../robots/jvrc1'"),
+    (["--headless", "--scenario", "hand_pbvs_model_error", "--set", "model_error.joint=FOO", "--out", "{tmp}/o"],
+     "model_error.joint: unknown joint 'FOO'"),
+    (["--headless", "--scenario", "hand_pbvs_model_error", "--set", "hand.hand=left_foot", "--out", "{tmp}/o"],
+     "hand.hand: robot jvrc1 has no hand 'left_foot'"),
+    (["--headless", "--config", "{tmp}/gazee.yaml", "--out", "{tmp}/o"], "scenario: unknown scenario 'gazee'"),
+    (["--host", "", "--port", "0"], "--host: an empty address (this machine only: --host 127.0.0.1)"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]
@@ -73,6 +82,7 @@ BAD_INPUTS = [
 @pytest.mark.parametrize("args,message", BAD_INPUTS, ids=[m for _, m in BAD_INPUTS])
 def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
     (tmp_path / "afile").write_text("")
+    (tmp_path / "gazee.yaml").write_text("scenario: gazee\n")
     r = run_app(*[a.replace("{tmp}", str(tmp_path)) for a in args])
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
@@ -83,7 +93,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path, args, message):
 
 
 @pytest.mark.parametrize("content,message", [(b"controller: [unclosed\n", "not valid YAML"),
-                                             (b"\xff\xfe\x00binary", "cannot read it as a text file")])
+                                             (b"\xff\xfe\x00binary", "cannot read it as a text file"),
+                                             (b"duration_s: 0.2\nduration_s: 5\n", "(line 2): duration_s given twice")])
 def test_bad_config_file_is_one_line(tmp_path, content, message):
     bad = tmp_path / "bad.yaml"
     bad.write_bytes(content)
@@ -306,3 +317,96 @@ def test_compare_with_a_corrupt_summary_names_the_file(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
     assert lines[0].startswith(f"error: {tmp_path / 'b' / 'summary.json'}: not a valid summary.json")
+
+
+def test_an_output_folder_that_refuses_files_is_one_line(tmp_path, monkeypatch):
+    """An existing, empty --out on a read-only file system (simulated: root writes anyway):
+    refused before the run, in one line."""
+    import errno
+    import tempfile
+
+    from vsdemo.record import OutputDirError, prepare_output_dir
+
+    def refuse(*_, **__):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    with pytest.raises(OutputDirError, match=r"^--out .*: cannot write there \(Read-only file system\)$"):
+        prepare_output_dir(tmp_path)
+
+
+def _disk_fills_up(monkeypatch, after_chunks: int, summary_too: bool):
+    import errno
+
+    import vsdemo.headless
+    import vsdemo.logger
+
+    write_chunk, written = vsdemo.logger._write_npz_atomic, []
+
+    def full(path, *args):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    def chunk(path, arrays):
+        if len(written) >= after_chunks:
+            full(path)
+        written.append(path)
+        write_chunk(path, arrays)
+
+    monkeypatch.setattr(vsdemo.logger, "_write_npz_atomic", chunk)
+    if summary_too:
+        monkeypatch.setattr(vsdemo.headless, "write_json_atomic", full)
+
+
+@pytest.mark.parametrize("summary_too", [False, True], ids=["log", "log and summary"])
+def test_a_full_disk_stops_the_run_in_one_line(tmp_path, monkeypatch, capsys, summary_too):
+    """The disk fills up after the first chunk of the log: the run stops, exit 1, one line; the
+    summary says why when it can still be written; the log stays readable either way."""
+    from vsdemo.cli import main
+    from vsdemo.logger import read_log
+
+    _disk_fills_up(monkeypatch, after_chunks=1, summary_too=summary_too)
+    out = tmp_path / "run"
+    assert main(["--headless", "--duration", "3", "--quiet", "--out", str(out)]) == 1
+    err = capsys.readouterr()
+    if summary_too:
+        assert err.err.strip() == f"error: {out / 'summary.json'}: No space left on device (the run stopped; " \
+                                  "its log is readable up to its last complete chunk)"
+    else:
+        summary = json.loads((out / "summary.json").read_text())
+        assert not summary["complete"] and "No space left on device" in summary["stopped_reason"]
+        assert "stopped (the output could not be written:" in err.out and not err.err
+    assert read_log(out / "log")["t"][-1] >= 0.99
+
+
+def test_report_on_a_run_folder_it_cannot_write_is_one_line(tmp_path, monkeypatch, capsys):
+    from vsdemo.cli import main
+
+    out = tmp_path / "run"
+    assert main(["--headless", "--duration", "0.5", "--quiet", "--out", str(out)]) == 0
+    _disk_fills_up(monkeypatch, after_chunks=0, summary_too=True)
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {out / 'summary.json'}: No space left on device"
+    (out / "summary.json").unlink()  # as a run killed before its summary
+    assert main(["compare", str(out), str(out)]) == 2
+    assert capsys.readouterr().err.strip() == (f"error: {out}: no summary.json yet "
+                                               f"(`python app.py report {out}` makes it from the log)")
+
+
+def test_progress_is_a_rewritten_line_on_a_terminal_and_lines_in_a_file():
+    import io
+
+    from vsdemo.headless import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    for stream, rewritten in ((Terminal(), True), (io.StringIO(), False)):
+        p = Progress(10.0, True, stream)
+        p.update(5.0, 1.0, force=True)
+        p.update(10.0, 2.0, force=True)
+        p.close()
+        text = stream.getvalue()
+        assert "10.00/10.00 s sim  RTF 5.00" in text and text.endswith("\n")
+        assert (text.count("\r"), text.count("\n")) == ((2, 1) if rewritten else (0, 2)), repr(text)

@@ -477,3 +477,25 @@ def test_neutral_half_sitting_soles_flat_on_ground(robot):
     for joint, angle in robot.cfg.half_sitting.items():
         value = q[model.joints[model.getJointId(joint)].idx_q]
         assert abs(value - angle) <= (0.05 if joint in ankle else 0.0), joint
+
+
+def test_the_processed_urdf_file_is_checked_not_trusted(tmp_path, monkeypatch):
+    """The processed URDF goes to this user's folder of the temporary directory, named by its
+    content's hash: a file of that name with other content is rewritten, and a folder that
+    cannot be used (here a file in its place) gives way to a private one."""
+    import os
+    import tempfile
+
+    from vsdemo.robot import _write_once
+
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
+    path = _write_once("robot", "<robot/>")
+    assert path.parent == tmp_path / f"vsdemo-urdf-{os.getuid()}" and path.read_text() == "<robot/>"
+    path.write_text("<robot name='planted'/>")
+    assert _write_once("robot", "<robot/>") == path and path.read_text() == "<robot/>"
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(blocked))
+    (blocked / f"vsdemo-urdf-{os.getuid()}").write_text("not a folder")
+    private = _write_once("robot", "<robot/>")
+    assert private.read_text() == "<robot/>" and private.parent.parent == blocked

@@ -282,7 +282,23 @@ def test_a_standing_run_that_sways_or_slips_fails():
     assert failures(min_support_margin_m=0.01) == ["CoM support margin 0.01 m < 0.02 m"]
     assert failures(max_foot_slip_m=0.006) == ["foot slip 0.0060 m > 0.005 m"]
     assert failures(qp_failures=2) == ["2 QP failures"]
-    assert failures("push", min_support_margin_m=0.01, max_foot_slip_m=0.006) == []
+    assert failures("push", min_support_margin_m=0.01, max_foot_slip_m=0.006,
+                    push={"time_s": 2.0, "duration_s": 0.2, "force_N": [0.0, 60.0, 0.0]}) == []
+
+
+def test_a_push_the_run_ends_before_is_not_judged_and_push_needs_one():
+    """A push not over before the run's end (a run shortened with --duration) is not shown, so
+    not judged; the push scenario without its push fails: nothing of what it is for is shown."""
+    from vsdemo.scenarios import SCENARIOS, NotShown
+
+    base = {"scenario": "push", "fell": False, "complete": True, "sim_time_s": 4.0, "qp_failures": 0,
+            "push": {"time_s": 2.0, "duration_s": 0.2, "force_N": [0.0, 60.0, 0.0]}}
+    assert SCENARIOS["push"].success_failures(base) == []
+    (late,) = SCENARIOS["push"].success_failures({**base, "sim_time_s": 2.1})
+    assert isinstance(late, NotShown) and late == "push: the push at 2 s is not in the run (it ends at 2.10 s)"
+    off = {k: v for k, v in base.items() if k != "push"}
+    assert SCENARIOS["push"].success_failures(off) == [
+        "push: the push was off (push.enabled: false), the scenario's criteria cannot be met"]
 
 
 def test_a_feature_one_pixel_past_its_bound_fails():
@@ -294,6 +310,9 @@ def test_a_feature_one_pixel_past_its_bound_fails():
     assert VisibilityScenario.success_failures(summary) == ["fov: a feature went 1.0 px past its bound"]
     summary["constraints"]["fov"]["max_violation_px"] = 0.0
     assert VisibilityScenario.success_failures(summary) == []
+    summary["constraints"]["fov"]["features"] = ["target"]  # fov is for its landmark
+    assert VisibilityScenario.success_failures(summary) == [
+        "fov: the landmark was off (landmark.enabled: false), nothing for the field of view to keep in the image"]
 
 
 def test_an_unseen_target_is_not_converged():

@@ -12,6 +12,7 @@ import threading
 import time
 
 import msgspec
+import numpy as np
 import pytest
 import viser
 from viser import _messages
@@ -136,3 +137,13 @@ def test_the_gain_sliders_take_the_chosen_tasks_range(app):
     app._show_gains()
     assert (app.k_slider.min, app.k_slider.max, w.min, w.max) == (0.0, 50.0, 0.0, 300.0)
     assert app.zeta_slider.min == 0.5
+
+
+def test_the_marker_button_is_off_in_a_scenario_without_a_marker(app):
+    """"Bring the marker back" is greyed out when the scenario has no target, as the boxes of the
+    parts it lacks are."""
+    app, _ = app
+    app._update_scene_objects(Snapshot(target_m=None))
+    assert app.home_button.disabled
+    app._update_scene_objects(Snapshot(target_m=np.array([1.0, 0.0, 0.8])))
+    assert not app.home_button.disabled

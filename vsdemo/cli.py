@@ -92,20 +92,28 @@ def _results_command(argv: list[str]) -> int:
         print(f"error: {usage}", file=sys.stderr)
         return EXIT_USAGE
     for d in dirs:
-        if not (Path(d) / "summary.json").is_file() and not (Path(d) / "log").is_dir():
-            print(f"error: {d}: not a recorded run (no summary.json or log/)", file=sys.stderr)
-            return EXIT_USAGE
-    from .headless import compare, report  # (imports the simulator: after the usage checks)
+        if not (Path(d) / "summary.json").is_file():
+            if not (Path(d) / "log").is_dir():
+                print(f"error: {d}: not a recorded run (no summary.json or log/)", file=sys.stderr)
+                return EXIT_USAGE
+            if command == "compare":  # a run killed before its summary
+                print(f"error: {d}: no summary.json yet (`python app.py report {d}` makes it from the log)",
+                      file=sys.stderr)
+                return EXIT_USAGE
+    from .headless import compare, os_error_message, report  # (imports the simulator: after the usage checks)
 
     try:
         if command == "report":
             summary = report(Path(dirs[0]))
-            print(f"{dirs[0]}: summary.json and figures regenerated from the log "
+            print(f"{dirs[0]}: summary.json and figures written from the log "
                   f"({summary['sim_time_s']:.2f} s), {verdict(summary)}")
         else:
             print(compare(Path(dirs[0]), Path(dirs[1])))
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # a missing file, a read-only run folder
+        print(f"error: {os_error_message(exc)}", file=sys.stderr)
         return EXIT_USAGE
     return 0
 
@@ -133,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{', '.join(headless_only)}: for recorded runs only, add --headless (the UI ignores them)")
     if ui_only and args.headless:
         parser.error(f"{', '.join(ui_only)}: for the UI only, leave out --headless (a recorded run ignores them)")
+    if args.host is not None and not args.host.strip():
+        parser.error(f"--host: an empty address (this machine only: --host {UI_DEFAULTS['host']})")
     for name, default in UI_DEFAULTS.items():
         if getattr(args, name) is None:
             setattr(args, name, default)
@@ -153,10 +163,21 @@ def main(argv: list[str] | None = None) -> int:
         if args.headless:
             if args.out is None:
                 raise ConfigError("--headless needs --out DIR")
-            out = prepare_output_dir(args.out, args.overwrite)
             from .headless import run_headless
+            from .loop import check_against_robot
+            from .robot import load_robot
 
-            summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video)
+            robot = load_robot(cfg.robot)
+            check_against_robot(cfg, robot)  # before the output folder exists: bad input writes nothing
+            out = prepare_output_dir(args.out, args.overwrite)
+            try:
+                summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video, robot=robot)
+            except OSError as exc:  # the output could not be written, the summary neither (a full disk)
+                from .headless import os_error_message
+
+                print(f"error: {os_error_message(exc)} (the run stopped; its log is readable up to its "
+                      f"last complete chunk)", file=sys.stderr)
+                return 1
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
                   f"RTF {summary['realtime_factor']:.2f}, {verdict(summary)}")
             return 0 if summary["complete"] else 1

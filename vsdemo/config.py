@@ -325,6 +325,18 @@ class RunConfig:
 # --------------------------------------------------------------------------- loading
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping (it keeps the last one)."""
+
+    def construct_mapping(self, node, deep=False):
+        keys = [self.construct_object(k, deep=deep) for k, _ in node.value]
+        for i, key in enumerate(keys):
+            if key in keys[:i]:
+                mark = node.value[i][0].start_mark
+                raise ConfigError(f"{mark.name} (line {mark.line + 1}): {key} given twice")
+        return super().construct_mapping(node, deep=deep)
+
+
 def read_yaml(path: Path) -> dict:
     path = Path(path)
     if path.is_dir():
@@ -332,7 +344,8 @@ def read_yaml(path: Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"{path}: no such config file")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        with path.open(encoding="utf-8") as f:
+            data = yaml.load(f, Loader=_UniqueKeyLoader) or {}
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read it as a text file ({type(exc).__name__})") from None
     except yaml.YAMLError as exc:
@@ -483,6 +496,9 @@ def _check_relations(cfg: RunConfig) -> None:
     if cfg.duration_s < cfg.sim.dt_control_s - 1e-12:
         raise ConfigError(f"duration_s: must be at least one control period ({cfg.sim.dt_control_s:g} s), "
                           f"got {cfg.duration_s:g}")
+    if cfg.camera.rate_hz * cfg.sim.dt_control_s > 1.0 + 1e-9:  # frames are taken at control ticks
+        raise ConfigError(f"camera.rate_hz: at most one frame per control period ({1.0 / cfg.sim.dt_control_s:g} Hz), "
+                          f"got {cfg.camera.rate_hz:g}")
     physics_dt_s = cfg.sim.dt_control_s / cfg.sim.physics_substeps
     if cfg.sim.command == "position" and physics_dt_s > 0.001 + 1e-12:
         raise ConfigError(  # PyBullet's stiff joint servos: with 5 ms steps the robot fell (README)
@@ -588,15 +604,17 @@ def load_run_config(
 def config_from_data(data: dict) -> RunConfig:
     """A checked RunConfig from complete raw data (e.g. ``to_plain`` of a config, modified)."""
     cfg = build(RunConfig, data)
+    if cfg.scenario not in available_scenarios():  # (e.g. a config file's own scenario: field)
+        raise ConfigError(f"scenario: unknown scenario {cfg.scenario!r}; choose one of: {', '.join(available_scenarios())}")
     _check_relations(cfg)
     return cfg
 
 
 def load_robot_config(name: str) -> RobotConfig:
-    path = CONFIG_DIR / "robots" / f"{name}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in (CONFIG_DIR / "robots").glob("*.yaml"))
+    known = sorted(p.stem for p in (CONFIG_DIR / "robots").glob("*.yaml"))
+    if name not in known:  # a name, not a path
         raise ConfigError(f"unknown robot {name!r}; choose one of: {', '.join(known)}")
+    path = CONFIG_DIR / "robots" / f"{name}.yaml"
     return build(RobotConfig, read_yaml(path), f"robots/{name}.")
 
 

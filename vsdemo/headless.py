@@ -21,6 +21,7 @@ import numpy as np
 from .config import ConfigError, RunConfig, load_run_config
 from .loop import ClosedLoop
 from .record import Recorder, balance_metrics, write_config, write_json_atomic
+from .robot import Robot
 from .scenarios import make_scenario, scenario_class, verdict
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # end a headless run cleanly at the next tick
@@ -32,20 +33,23 @@ TIMING_FIELDS = ("wall_time_s", "realtime_factor", "tick_ms", "tick_split_ms")
 class Progress:
     """A one-line progress bar on stderr, every 0.5 s: sim time, the loop's real-time factor
     (as the summary gives it: the recording and the videos left out), and the ETA (from the
-    whole rate, everything included)."""
+    whole rate, everything included). Into a file or a pipe (not a terminal): a line of its own
+    every 10 s instead of one line rewritten."""
 
     def __init__(self, total_s: float, enabled: bool, stream=sys.stderr):
         self.total_s = total_s
         self.enabled = enabled
         self.stream = stream
+        terminal = getattr(stream, "isatty", lambda: False)()
+        self._period_s, self._start, self._end = (0.5, "\r", "") if terminal else (10.0, "", "\n")
         self._t_start = time.perf_counter()
-        self._last = self._t_start  # the first line after 0.5 s: the first ticks say little
+        self._last = self._t_start  # the first line after a period: the first ticks say little
 
     def update(self, sim_t: float, loop_wall_s: float, force: bool = False) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
-        if not force and now - self._last < 0.5:
+        if not force and now - self._last < self._period_s:
             return
         self._last = now
         rtf = sim_t / max(loop_wall_s, 1e-9)
@@ -53,11 +57,12 @@ class Progress:
         eta = (self.total_s - sim_t) / rate if rate > 0 else math.inf
         frac = min(sim_t / self.total_s, 1.0)
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        self.stream.write(f"\r[{bar}] {sim_t:6.2f}/{self.total_s:.2f} s sim  RTF {rtf:4.2f}  ETA {eta:5.1f} s ")
+        self.stream.write(f"{self._start}[{bar}] {sim_t:6.2f}/{self.total_s:.2f} s sim  RTF {rtf:4.2f}  "
+                          f"ETA {eta:5.1f} s {self._end}")
         self.stream.flush()
 
     def close(self) -> None:
-        if self.enabled:
+        if self.enabled and self._start:  # ends the rewritten line
             self.stream.write("\n")
             self.stream.flush()
 
@@ -79,6 +84,9 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
         "sim_time_s": float(log["t"][-1] + cfg.sim.dt_control_s) if log else 0.0,
         **{k: run[k] for k in TIMING_FIELDS if k in run},
     }
+    if cfg.push.enabled:  # judged only if it is over before the run's end
+        summary["push"] = {"time_s": cfg.push.time_s, "duration_s": cfg.push.duration_s,
+                           "force_N": list(cfg.push.force_N)}
     if log:
         summary.update(balance_metrics(log))
         summary.update(camera_metrics(cfg, log))
@@ -159,7 +167,10 @@ class RecordedRun:
         compute the metrics with, when it differs from the loop's (a UI session's script)."""
         loop = self.loop
         cfg = cfg or loop.cfg
-        self.recorder.close()
+        try:
+            self.recorder.close()
+        except OSError as exc:  # the log's last rows not written (a full disk): said in the summary
+            complete, reason = False, reason or f"the output could not be written: {os_error_message(exc)}"
         if self.videos is not None:
             self.videos.close()
         log = self.recorder.log()
@@ -186,14 +197,15 @@ class RecordedRun:
 
 
 def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: bool = True,
-                 video: bool = False) -> dict:
-    """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there.
+                 video: bool = False, robot: Robot | None = None) -> dict:
+    """Run ``cfg`` for ``cfg.duration_s``; with ``out_dir``, write every output there
+    (``robot``: the config's robot, if already loaded).
 
     Ctrl-C (SIGINT) or SIGTERM ends the run at the next tick boundary, so that the log, the
     recorded rows and the summary all end on the same whole tick (an interrupt in the middle of
     a tick or of a log write would leave them one row apart). Installed here also when the shell
     started the process with SIGINT ignored (a background job of a non-interactive shell)."""
-    loop = ClosedLoop(cfg)
+    loop = ClosedLoop(cfg, robot)
     recording = RecordedRun(loop, out_dir, video)
     interrupted = threading.Event()
     previous = {}
@@ -214,16 +226,25 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
             complete = not interrupted.is_set()
     except KeyboardInterrupt:  # not the main thread: Python's own handler
         interrupted.set()
+    except OSError as exc:  # the output folder takes no more (a full disk): stopped, as interrupted
+        reason = f"the output could not be written: {os_error_message(exc)}"
     finally:
         if interrupted.is_set():
             reason = "interrupted"
         progress.update(loop.t, loop.wall_time_s, force=True)
         progress.close()
-        summary = recording.finish(complete, reason)
-        loop.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        try:  # (on a full disk the summary cannot be written either: OSError to the caller)
+            summary = recording.finish(complete, reason)
+        finally:
+            loop.close()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     return summary
+
+
+def os_error_message(exc: OSError) -> str:
+    """'FILE: what went wrong', from an OSError (one line)."""
+    return f"{exc.filename}: {exc.strerror}" if exc.filename and exc.strerror else str(exc)
 
 
 def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:
@@ -252,10 +273,16 @@ def report(run_dir: Path) -> dict:
     from .logger import read_log
 
     run_dir = Path(run_dir)
-    cfg = load_run_config(config_file=run_dir / "config.yaml")
+    try:
+        cfg = load_run_config(config_file=run_dir / "config.yaml")
+    except ConfigError as exc:
+        raise ConfigError(f"{run_dir / 'config.yaml'}: {exc}") from None
     log = read_log(run_dir / "log")
     old_path = run_dir / "summary.json"
-    old = read_summary(old_path) if old_path.is_file() else {}
+    try:
+        old = read_summary(old_path) if old_path.is_file() else {}
+    except ValueError:  # unreadable: made afresh from the log, as for a run killed before its summary
+        old = {}
     run = {k: old[k] for k in (*TIMING_FIELDS, "fall_reason", "fall_time_s", "final_joint_angles_rad") if k in old}
     run["complete"], run["stopped_reason"] = old.get("complete", False), old.get("stopped_reason", "")
     if not old:  # no summary.json (a killed run): how it ended, as far as the log tells
@@ -297,8 +324,11 @@ def compare(dir_a: Path, dir_b: Path) -> str:
     for key in keys:
         va, vb = a.get(key), b.get(key)
         num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb))
+        if not num and max(len(str(va)), len(str(vb))) > 14:  # a text too long for a cell: whole, below
+            lines += [key, f"  A: {va}", f"  B: {vb}"]
+            continue
         delta = f"{vb - va:+12.4g}" if num else ""
-        fmt = lambda v: f"{v:14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{str(v):>14.14}"
+        fmt = lambda v: f"{v:14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{str(v):>14}"
         lines.append(f"{key:<{width}} {fmt(va)} {fmt(vb)} {delta}")
     if len(lines) == 1:
         return "no metric differs (the joint angles are not compared)"

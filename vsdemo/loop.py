@@ -54,18 +54,28 @@ def hand_goal_pose(position_m, rpy_rad) -> pin.SE3:
     return pin.SE3(pin.rpy.rpyToMatrix(*rpy_rad), np.array(position_m, dtype=float))
 
 
+def check_against_robot(cfg: RunConfig, robot: Robot) -> None:
+    """The config's fields that name a part of the robot: ConfigError (one line) for a part it lacks."""
+    if cfg.model_error.enabled and cfg.model_error.joint not in robot.joint_names:
+        raise ConfigError(f"model_error.joint: unknown joint {cfg.model_error.joint!r}")
+    if cfg.hand.enabled:
+        if cfg.hand.hand not in robot.hand_frame_ids:
+            raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {cfg.hand.hand!r}")
+        if cfg.camera.enabled and cfg.hand.pose_source == "vision" and cfg.hand.hand not in robot.cfg.markers:
+            raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
+
+
 class ClosedLoop:
     """Simulator + perception + controller + command interface for one run of a config."""
 
     def __init__(self, cfg: RunConfig, robot: Robot | None = None):
         self.cfg = cfg
         self.robot = robot or load_robot(cfg.robot)
+        check_against_robot(cfg, self.robot)
         self.q0 = self.robot.neutral_half_sitting({j.joint: j.angle_rad for j in cfg.initial_posture})
         # Paper IV-B: a joint offset in the controller's model only (an encoder/calibration error).
         self.model_offset = np.zeros(self.robot.n_joints)
         if cfg.model_error.enabled:
-            if cfg.model_error.joint not in self.robot.joint_names:
-                raise ConfigError(f"model_error.joint: unknown joint {cfg.model_error.joint!r}")
             self.model_offset[self.robot.joint_names.index(cfg.model_error.joint)] = cfg.model_error.offset_rad
         q0_model = self.q0.copy()
         q0_model[7:] += self.model_offset
@@ -113,8 +123,6 @@ class ClosedLoop:
                 )
             marker = None
             if cfg.hand.enabled and cfg.hand.pose_source == "vision":
-                if cfg.hand.hand not in robot.cfg.markers:
-                    raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
                 marker = MarkerPoseEstimator(self.camera, robot.cfg.markers[cfg.hand.hand])
             self.perception = Perception(
                 self.camera, c.rate_hz, self.dt, detectors, cfg.vision.pixel_noise_std_px, cfg.vision.hold,
@@ -123,8 +131,6 @@ class ClosedLoop:
         self.hand: PoseTask | None = None
         if cfg.hand.enabled:
             h = cfg.hand
-            if h.hand not in robot.hand_frame_ids:
-                raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {h.hand!r}")
             self.hand_frame_id = robot.hand_frame_ids[h.hand]
             self.hand_goals = [(g.t_s, hand_goal_pose(g.position_m, g.rpy_rad)) for g in h.goals]
             # Until the first goal's time the hand holds where it starts: the first goal applied

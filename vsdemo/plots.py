@@ -107,9 +107,10 @@ def plot_pose_error(log: dict, goal_times_s: list[float], path: Path,
     _finish(fig, [ax_t, ax_r], path)
 
 
-def plot_balance(log: dict, path: Path, title: str = "Balance") -> None:
+def plot_balance(log: dict, path: Path, title: str = "Balance", push_times_s: list[float] = ()) -> None:
     """True CoM displacement from its first sample ('com_true_m', x y z [mm]) and the total
-    vertical contact force (sum of 'forces_N'[:, 2::3], [N]) on two stacked axes."""
+    vertical contact force (sum of 'forces_N'[:, 2::3], [N]) on two stacked axes; a push's start
+    marked on both."""
     t, com = _time(log), _column(log, "com_true_m", 3)
     forces = _column(log, "forces_N")
     if forces.ndim != 2 or forces.shape[1] % 3:
@@ -121,6 +122,8 @@ def plot_balance(log: dict, path: Path, title: str = "Balance") -> None:
     ax_f.plot(t, forces[:, 2::3].sum(axis=1), color="tab:purple", label="total $f_z$")
     ax_c.set_ylabel("CoM - start [mm]")
     ax_f.set_ylabel("vertical force [N]")
+    for ax in (ax_c, ax_f):
+        _mark_times(ax, push_times_s, "push", t)
     ax_c.set_title(title)
     _finish(fig, [ax_c, ax_f], path)
 

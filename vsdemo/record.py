@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,10 @@ def prepare_output_dir(path: Path, overwrite: bool = False, option: str = "--out
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputDirError(f"{option} {path}: cannot create ({exc.strerror})") from None
+    try:  # an existing folder may still refuse files (a read-only file system)
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError as exc:
+        raise OutputDirError(f"{option} {path}: cannot write there ({exc.strerror})") from None
     return path
 
 

@@ -227,12 +227,22 @@ def processed_urdf_path(cfg: RobotConfig) -> Path:
 
 
 def _write_once(name: str, text: str) -> Path:
-    """A temporary file holding ``text``, named by its hash (written by the first caller)."""
+    """A file holding ``text`` (PyBullet loads URDFs from files), named by its hash, in this user's
+    folder of the system's temporary directory: reused when it holds ``text`` (read and compared,
+    not trusted by its name), else written. If that folder cannot be used (another user's, a
+    read-only one), a private temporary folder instead."""
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
-    out_dir = Path(tempfile.gettempdir()) / "vsdemo-urdf"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{name}-{digest}.urdf"
-    if not path.exists():
+    shared = Path(tempfile.gettempdir()) / f"vsdemo-urdf-{os.getuid()}"
+    try:
+        return _write_if_different(shared, f"{name}-{digest}.urdf", text)
+    except OSError:
+        return _write_if_different(Path(tempfile.mkdtemp(prefix="vsdemo-urdf-")), f"{name}-{digest}.urdf", text)
+
+
+def _write_if_different(folder: Path, name: str, text: str) -> Path:
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    path = folder / name
+    if not (path.is_file() and path.read_text() == text):
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)
         os.replace(tmp, path)  # atomic: concurrent processes never read a half-written file

@@ -112,8 +112,15 @@ class Scenario:
     @classmethod
     def balance_failures(cls, summary: dict) -> list[str]:
         """The criteria of every scenario: no fall, no QP failure, a run that ran to its end (else
-        not shown), and for ``stand`` its margin and slip."""
+        not shown), a push (``push`` needs one) over before the end (else not shown), and for
+        ``stand`` its margin and slip."""
         failures = []
+        push = summary.get("push")
+        if push is None and summary["scenario"] == "push":
+            failures.append("push: the push was off (push.enabled: false), the scenario's criteria cannot be met")
+        elif push is not None and push["time_s"] + push["duration_s"] > summary["sim_time_s"] + 1e-9:
+            failures.append(NotShown(f"push: the push at {push['time_s']:g} s is not in the run "
+                                     f"(it ends at {summary['sim_time_s']:.2f} s)"))
         if summary["fell"]:
             failures.append(f"fell: {summary['fall_reason']}")
         elif not summary["complete"]:  # interrupted: what it would have shown after is unknown
@@ -181,7 +188,8 @@ class Scenario:
     @classmethod
     def plots(cls, log: dict, cfg: RunConfig, out_dir: Path) -> list[Path]:
         path = Path(out_dir) / "balance.png"
-        plot_balance(log, path, title=f"{cfg.scenario}: balance")
+        plot_balance(log, path, title=f"{cfg.scenario}: balance",
+                     push_times_s=[cfg.push.time_s] if cfg.push.enabled else [])
         return [path]
 
 
@@ -346,6 +354,9 @@ class VisibilityScenario(GazeScenario):
         out, a landmark to keep in), as the self-collision scenario's: the run that leaves the
         constraint out shows what it does, and fails."""
         failures = cls.balance_failures(summary)
+        if summary["scenario"] == "fov" and "landmark" not in summary["constraints"].get("fov", {}).get("features", ()):
+            failures.append("fov: the landmark was off (landmark.enabled: false), nothing for the "
+                            "field of view to keep in the image")
         for name, c in summary["constraints"].items():
             if not (c["enabled"] or name == "occlusion" or "landmark" in c.get("features", ())):
                 continue  # the field of view off, and no landmark there to be kept in view

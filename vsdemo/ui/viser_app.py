@@ -48,7 +48,7 @@ TOGGLE_LABELS = {
 }
 
 INSTRUCTIONS = (
-    "**Drag the gizmo** (arrows or planes) to move the red target: the robot's gaze "
+    "**Drag the gizmo** (arrows or planes) to move the red target, in the scenarios with one: the robot's gaze "
     "follows it with its whole body while balance stays a hard constraint. Targets out of "
     "reach or behind the robot are fine: the status says the gaze is not converging. "
     "With the hand task on, the second gizmo (with rings) is the hand's goal pose. "
@@ -608,6 +608,7 @@ class App:
             self.updates["status"] += 1
 
     def _update_scene_objects(self, s: Snapshot) -> None:
+        self.home_button.disabled = s.target_m is None  # no marker to bring back
         for handle in self._object_handles:
             handle.remove()
         self._object_handles = []
