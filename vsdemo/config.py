@@ -7,7 +7,7 @@ can never silently come from code instead of the YAML a user reads. The robot's 
 (frames, limits, posture) are in ``configs/robots/<name>.yaml`` and validated the same way.
 
 Every error is a :class:`ConfigError` whose message is one line naming the field, e.g.
-``controller.com.kp: must be >= 0, got -1.0``; the CLI prints it and exits with code 2.
+``controller.com.kp: must be in [0.0, 100000.0], got -1.0``; the CLI prints it and exits with code 2.
 """
 
 from __future__ import annotations
@@ -119,11 +119,20 @@ def ratio_from_damping(kp: float, kd: float) -> float:
     return kd / (2.0 * kp ** 0.5) if kp > 0 else 0.0
 
 
+# Upper ends of a task's gains: far above any scenario's (and the UI's ranges), so that only a
+# value no task could use is refused, not one a user might try.
+KP_MAX = 1e5                # [1/s²]: ω = 316 rad/s, more than a 5 ms loop can follow
+DAMPING_RATIO_MAX = 100.0
+WEIGHT_MAX = 1e6            # the CoM has 1000; weights near 1e5 already slow DAQP (conditioning)
+
+
 @dataclasses.dataclass(frozen=True)
 class GainsConfig:
-    kp: float = nonneg()                  # stiffness k of eq. 12 [1/s^2]
-    damping_ratio: float = nonneg()       # b = 2 * damping_ratio * sqrt(k); 1 = critical
-    weight: float = nonneg()              # w_i of eq. 32
+    """A task's gains (eq. 12, 32); also the base of the visual tasks' configs."""
+
+    kp: float = bounded(0.0, KP_MAX)                      # stiffness k of eq. 12 [1/s^2]
+    damping_ratio: float = bounded(0.0, DAMPING_RATIO_MAX)  # b = 2 * damping_ratio * sqrt(k); 1 = critical
+    weight: float = bounded(0.0, WEIGHT_MAX)              # w_i of eq. 32
 
     @property
     def kd(self) -> float:
@@ -202,19 +211,12 @@ class TargetConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class GazeConfig:
+class GazeConfig(GainsConfig):
     enabled: bool
-    kp: float = nonneg()
-    damping_ratio: float = nonneg()
-    weight: float = nonneg()
     desired_px: tuple[float, float] | None
     use_Le_dot: bool
     fade_s: float = nonneg()
     converged_below: float = positive()   # ‖e‖∞ (normalized) counted as converged
-
-    @property
-    def kd(self) -> float:
-        return damping_from_ratio(self.kp, self.damping_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -225,12 +227,9 @@ class PoseMoveConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class HandConfig:
+class HandConfig(GainsConfig):
     enabled: bool
     hand: str                               # robot config hands.<name> (also its marker name)
-    kp: float = nonneg()
-    damping_ratio: float = nonneg()
-    weight: float = nonneg()
     max_pull_m_s2: float = positive()       # the spring's pull k·e saturates at these sizes
     max_pull_rad_s2: float = positive()
     use_Le_dot: bool
@@ -240,10 +239,6 @@ class HandConfig:
     converged_below_m: float = positive()
     converged_below_rad: float = positive()
     gaze_on_hand: bool                      # the gaze task (if enabled) centres the wrist (eye-to-hand)
-
-    @property
-    def kd(self) -> float:
-        return damping_from_ratio(self.kp, self.damping_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
