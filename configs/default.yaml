@@ -18,7 +18,8 @@ controller:
   solver: daqp             # daqp (exact dual active-set) | osqp (ADMM, warm-started)
   osqp_eps: 1.0e-6         # OSQP absolute and relative tolerance (1e-5 left q̈ off by up to 0.2)
   osqp_force_scale_N: 100.0  # OSQP solves for f / this, so forces and q̈ have similar size
-  # Tracking tasks (eq. 12): kp = stiffness k [1/s²], damping_ratio ζ (b = 2 ζ √k), weight w.
+  # Tracking tasks (eq. 12): kp = stiffness k [1/s²], damping_ratio ζ (b = 2 ζ √k), weight w
+  # (also for gaze and hand below; at most k 1e5, ζ 100, w 1e6: beyond any task's use).
   # Weights ordered as the pseudo-hierarchy of eq. 33 (CoM >> base orientation >> posture; the
   # inequality of eq. 33 on the weighted costs is not checked).
   com:
@@ -45,7 +46,7 @@ controller:
     damper_gain_rad_s: 0.5           # ξ: velocity allowed toward the limit at the interactive distance
     enabled_torque_limits: true      # |M q̈ + h − Jcᵀf| ≤ τ_max on every joint
   self_collision:                     # velocity dampers on distances of robot config pairs
-    enabled: true
+    enabled: true                    # hard rows (no slack): the arm stops, the torso may move
     safety_distance_m: 0.02          # d_s
     interactive_distance_m: 0.06     # d_i
     damper_gain_m_s: 0.2             # ξ: approach speed allowed at d_i
@@ -59,10 +60,10 @@ push:
   force_N: [0.0, 60.0, 0.0]  # world frame [N]
 
 camera:                    # the robot's head camera (robot config: camera_frame), PyBullet CPU renderer
-  enabled: false
-  width_px: 320
+  enabled: false           # (the visual tasks and constraints need it)
+  width_px: 320            # image size [px] (render cost grows with the filled pixels)
   height_px: 240
-  rate_hz: 30.0            # frames per second, independent of the control period
+  rate_hz: 30.0            # frames per second, taken at control ticks (at most one a tick)
   shadows: false           # shadows cost ~+60 % render time
   pipeline: serial         # serial: rendered in the control loop, used in the same tick |
                            # lockstep: rendered by a second process in parallel, frame k used when
@@ -74,14 +75,14 @@ vision:
 
 target:                    # the red sphere the gaze follows (the paper's interactive marker)
   enabled: false
-  radius_m: 0.05
+  radius_m: 0.05           # [m] (its depth is read at the blob's centre: the sphere's front)
   start_m: [1.12, -0.03, 0.82]   # on the camera's optical axis, 1.2 m away, in half-sitting
   moves: []                # [{t_s, position_m: [x, y, z], duration_s}], duration 0 = a step
   hidden_intervals_s: []   # [[start, end], ...]: the target is hidden (moved out of sight)
 
 gaze:                      # IBVS image-point task (eq. 14) on the target, camera body
   enabled: false
-  kp: 20.0
+  kp: 20.0                 # eq. 12 on the image error e = s − s*
   damping_ratio: 1.0
   weight: 100.0            # below the CoM task, above posture (eq. 33)
   desired_px: null         # [u, v] desired image point [px]; null = image centre
@@ -92,14 +93,15 @@ gaze:                      # IBVS image-point task (eq. 14) on the target, camer
 hand:                      # PBVS pose task (eq. 14, features eq. 20-22 + theta-u) on a wrist
   enabled: false
   hand: right_hand         # robot config hands.<name>; its marker (markers.<name>) gives its pose
-  kp: 10.0
+  kp: 10.0                 # eq. 12 on the pose error e = [ᵈt_p; θu]
   damping_ratio: 1.0
   weight: 100.0            # same level as the gaze (eq. 33: CoM > visual tasks > posture)
   max_pull_m_s2: 2.0       # the spring of eq. 12 pulls with at most these (kp·e capped), so a far
-  max_pull_rad_s2: 5.0     # goal is approached at ~2/b = 0.3 m/s (uncapped, a goal 1 m off flung the
-                           # free arm to 9 rad/s and the robot fell); hand_pbvs_model_error's stay below
-  use_Le_dot: true
-  fade_s: 0.2
+  max_pull_rad_s2: 5.0     # goal is approached at ~2/b (b = 2 ζ √k: 0.32 m/s at k 10; uncapped, a
+                           # goal 1 m off flung the free arm to 9 rad/s and the robot fell);
+                           # hand_pbvs_model_error's goal moves stay below the caps
+  use_Le_dot: true         # include the L̇e Jp q̇ drift term (eq. 14)
+  fade_s: 0.2              # fade out/in time when the marker is lost/found [s]
   pose_source: vision      # vision: marker dots + cv2.solvePnP (closed loop) | model: forward
                            # kinematics of the controller's model (open loop, for comparison)
   goals: []                # [{t_s, position_m: [x, y, z], rpy_rad: [r, p, y]}]: goal frame moves
@@ -109,8 +111,8 @@ hand:                      # PBVS pose task (eq. 14, features eq. 20-22 + theta-
 
 model_error:               # paper IV-B: a joint offset in the controller's model only
   enabled: false
-  joint: R_SHOULDER_P
-  offset_rad: 0.5
+  joint: R_SHOULDER_P      # a joint of the robot (its encoder reads off by the offset)
+  offset_rad: 0.5          # model angle − true angle [rad]
 
 initial_posture: []        # [{joint, angle_rad}]: replaces half-sitting angles (start and posture ref)
 
@@ -132,24 +134,24 @@ fov:                       # eq. 23: keep the tracked features (target, landmark
   use_Le_dot: true
 occlusion:                 # eq. 24: keep the wall's sampled edge out of the image
   enabled: false
-  safety_px: 8.0
+  safety_px: 8.0           # δ_s, δ_i: outside the image's edges (as fov's, inside them)
   interactive_px: 30.0
   xi: 0.003                # 0.6/s: the wall's points enter slower (gaze_occlusion slips 0.5 mm)
   xi_off: 1.0e-4
-  hard: true
+  hard: true               # as fov's
   slack_weight: 1.0e+4
   use_Le_dot: true
 
 landmark:                  # a second tracked feature (a static sphere), detected in the image,
   enabled: false           # not servoed: only the field-of-view constraint keeps it in view
-  position_m: [1.2, -0.25, 0.7]
-  radius_m: 0.04
+  position_m: [1.2, -0.25, 0.7]  # world [m]
+  radius_m: 0.04           # [m]
   color: cyan              # not a colour of the hand marker's dots (they can be in view)
 
 wall:                      # the occluder: a box in PyBullet, rendered in the camera image
   enabled: false
-  center_m: [-0.3, 0.47, 1.0]
-  half_extents_m: [0.65, 0.02, 1.0]
+  center_m: [-0.3, 0.47, 1.0]       # world [m]
+  half_extents_m: [0.65, 0.02, 1.0]  # [m]
   edge_start_m: [0.35, 0.45, 0.6]  # its edge closest to the robot (known a priori, as in the paper)
   edge_end_m: [0.35, 0.45, 1.8]
   edge_points: 5           # N sampled point features (the paper); more close the gaps between them

@@ -1,4 +1,5 @@
-"""Benchmark: figures, not pass/fail. ``python -m vsdemo.bench [--quick] [--json FILE]``
+"""Benchmark: figures, not pass/fail.
+``python -m vsdemo.bench [--quick] [--sections S,...] [--json FILE]``
 
 Sections (all in one process and one run, so ratios compare like with like):
 - tick:     controller tick (model update, QP assembly, solve) median and p99 on ``stand``, ``gaze``

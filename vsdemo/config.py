@@ -1,6 +1,6 @@
 """Typed, validated configuration.
 
-The values live in YAML only: ``configs/default.yaml`` holds every field (each commented),
+The values live in YAML only: ``configs/default.yaml`` holds every field (commented, or by its section),
 ``configs/scenarios/<name>.yaml`` overrides some of them, ``--set a.b=value`` overrides any.
 The dataclasses below hold the *types and allowed ranges*; they have no defaults, so a value
 can never silently come from code instead of the YAML a user reads. The robot's own facts

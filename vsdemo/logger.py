@@ -15,7 +15,9 @@ Columns (the first row fixes names, shapes and dtypes; :func:`read_log` returns 
 as an array of shape (N, *shape)). Names say frame and unit; dots group them:
 
     t                           [s] sim time of the tick (added by the writer, float64)
-    q, v                        (nq,), (nv,) the controller's configuration and velocity
+    q, v                        (nq,), (nv,) the sensors' configuration and velocity (encoders and
+                                the base estimate; the controller's own differ by a modelling
+                                error, and in position mode are its joint references)
     base_pose                   (7,) base position xyz [m] + quaternion xyzw, world
     com_m                       (3,) the controller's CoM, world [m]
     com_true_m                  (3,) the simulator's CoM, world [m]
@@ -34,7 +36,9 @@ as an array of shape (N, *shape)). Names say frame and unit; dots group them:
     tasks.<name>.error          task error, task-dependent dim (gaze: (2,) normalized image
                                 units e_x, e_y; hand: (6,) translation [m] then theta-u [rad])
     tasks.<name>.weight         the task's weight in the QP (eq. 32)
-    features.<name>.px          (2,) pixel position (u, v), NaN when not seen
+    features.<name>.px          (2,) pixel position (u, v) of the controller's estimate: measured in
+                                a frame that saw it, predicted since otherwise, NaN when unknown
+    features.<name>.visible     bool, seen in the last frame
     constraints.<name>.active   bool, a row of the constraint is in its interactive zone
     constraints.<name>.max_slack the largest of its slacks this tick (0 while the bounds hold)
     truth.<name>.*              ground truth for the metrics only (e.g. truth.fov.inside_px: each

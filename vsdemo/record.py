@@ -2,8 +2,10 @@
 
 ``summary.json`` schema (the one place it is documented; later features add keys, never rename):
 
-    complete            bool   false when the run was cut short (Ctrl-C, a fall, an error)
-    stopped_reason      str    "" | "fell" | "interrupted" | "error: ..."
+    complete            bool   false when the run was cut short (Ctrl-C, a fall, an error, a full disk)
+    stopped_reason      str    "" | "fell" | "interrupted" | "error: ..." (a UI recording) |
+                               "the output could not be written: ..." | "unknown: no summary.json"
+                               (``report`` of a run killed before its summary)
     scenario, robot, command, solver, seed
     fell                bool   base height/tilt left its band, or a non-foot body touched ground
     fall_reason, fall_time_s
@@ -17,6 +19,7 @@
     min_support_margin_m float smallest distance of the CoM's ground projection inside the
                                support polygon (negative: outside)
     max_com_error_m     float  largest distance of the true CoM from its start
+    push                {time_s, duration_s, force_N} (runs with a push)
     camera              {pipeline, frames, image_age_ms {median, max}} (runs that processed camera
                                frames): the latency of the images the controller used (0 serial;
                                lockstep 30 or 35 ms, the 5 ms ticks since the previous frame)
@@ -25,6 +28,7 @@
     success             {passed: bool, failures: [str], not_shown: [str]}: the scenario's own success
                                criteria; not_shown: those the run cannot show (too short after a
                                move): neither met nor failed, so not passed either
+    final_joint_angles_rad {joint: angle} the simulator's joint angles at the end
 
 Other outputs in the folder: ``config.yaml`` (the full resolved config), ``log/`` (the time series,
 chunked NPZ: vsdemo/logger.py documents the columns), the figures (``fig2_image_error.png``,

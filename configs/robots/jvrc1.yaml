@@ -69,7 +69,7 @@ markers:
 
 # Self-collision pairs: link names, each standing for its rigid body of the reduced model (the
 # locked fingers belong to the wrist); distances between convex hulls of the collision meshes.
-# At half-sitting all are > 0.13 m.
+# At half-sitting all are ≥ 0.129 m apart.
 self_collision_pairs:
   - [R_ELBOW_P_S, WAIST_R_S]    # right forearm - chest
   - [R_ELBOW_P_S, PELVIS_S]     # right forearm - pelvis

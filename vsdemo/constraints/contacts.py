@@ -61,7 +61,8 @@ class ContactSet:
 
 
 class ContactAcceleration(RowConstraint):
-    """Zero 6D acceleration of each contacting foot: J q̈ + J̇q̇ = −k J q̇ (LOCAL frame).
+    """Each contacting foot held: its 6D acceleration J q̈ + J̇q̇ = −k J q̇ (LOCAL frame), zero once
+    the foot is still.
 
     The damping term k J q̇ bleeds off any residual foot velocity instead of keeping it.
     """

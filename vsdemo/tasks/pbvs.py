@@ -15,7 +15,7 @@ to at most ``max_pull_m_s2`` in translation and ``max_pull_rad_s2`` in rotation.
 1 m away in the UI asked ~10 m/s² of the hand; the QP met it by flinging the untasked arm (9
 rad/s, momentum) into its joint-limit damper, the QP became infeasible and the robot fell (also
 with the error itself capped at 0.2 m, once the UI's k was 50). With the pull bounded, the hand
-approaches a far goal at about max_pull/b whatever k (the damping term is unchanged), and pulls
+approaches a far goal at about max_pull/b however far (b = 2ζ√k, the damping term, unchanged), and pulls
 below the bounds see eq. 12 exactly (hand_pbvs_model_error's goal moves; self_collision's two goals,
 1.3 rad and 0.2 m off, are approached at the capped pull).
 """
