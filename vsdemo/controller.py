@@ -233,7 +233,8 @@ class WholeBodyController:
         t0 = time.perf_counter()
         s = self.state
         self.force_regularization.set_loaded_points(self.contacts.loaded_points(), self.weight_N)
-        objectives = [task.objective(s) for task in self.tasks if task.enabled and task.weight > 0]
+        objectives = [o for task in self.tasks if task.enabled and task.weight > 0
+                      and (o := task.objective(s)).weight > 0]  # (a faded-out visual task: none)
         rows = []
         for k in self.row_constraints:
             if k.enabled:
