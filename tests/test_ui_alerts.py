@@ -61,3 +61,33 @@ def test_the_app_shows_slowness_once_it_has_lasted(monkeypatch):
         assert app.alert.content == ""
     finally:
         server.stop()
+
+
+def test_the_alert_names_what_is_lost_and_when_the_robot_fell():
+    fell = alert_text(running(fell=True, fall_reason="base tilt 0.61 rad", fall_t=12.5, t=40.0))
+    assert "at t = 12.50 s" in fell and "40.00" not in fell  # the fall's time, not the clock's
+    on_hand = alert_text(running(gaze_state="not visible", gaze_on_hand=True))
+    assert "hand's marker is not in the camera image" in on_hand and "Bring the marker back" not in on_hand
+    assert "Target not in the camera image" in alert_text(running(gaze_state="not visible"))
+    assert alert_text(running(gaze_state="waiting")) == ""  # no frame yet: nothing lost
+
+
+def test_a_notice_leaves_the_alert_after_a_while(monkeypatch):
+    from vsdemo.ui.viser_app import NOTICE_S
+
+    assert "recorded runs/x" in alert_text(running(notice="recorded runs/x"), notice_for_s=NOTICE_S - 1)
+    assert alert_text(running(notice="recorded runs/x"), notice_for_s=NOTICE_S) == ""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        app = App(server, _NoSnapshots(), load_run_config("gaze_occlusion"))
+        clock = [100.0]
+        monkeypatch.setattr(viser_app, "time", SimpleNamespace(perf_counter=lambda: clock[0], sleep=time.sleep))
+        app._update_alert(running(rtf=1.0, notice="rebuilt the scenario with fov on"))
+        assert "rebuilt" in app.alert.content
+        clock[0] += NOTICE_S
+        app._update_alert(running(rtf=1.0, notice="rebuilt the scenario with fov on"))
+        assert app.alert.content == ""
+        app._update_alert(running(rtf=1.0, notice="recorded runs/y"))  # a new notice is shown afresh
+        assert "recorded runs/y" in app.alert.content
+    finally:
+        server.stop()

@@ -349,3 +349,19 @@ def test_convergence_watch_says_not_converging_after_an_unreachable_move():
     stuck = [(t, watch.state(t, 3.0, 1.0)) for t in 10.0 + dt * np.arange(200)]
     assert all(s == "converging" for t, s in stuck if t < 10.0 + NOT_CONVERGING_AFTER_S)
     assert stuck[-1][1] == "not converging"
+
+
+def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path):
+    """Choosing another scenario (or Reset) while recording finishes the recording; the notice
+    with its folder and replay command outlives the rebuild (the rebuild cleared it)."""
+    r = make_runner("stand", tmp_path)
+    try:
+        r.commands.event("record", True)
+        step(r, 5)
+        out = r.recording.out_dir
+        r.commands.event("scenario", "push")
+        step(r, 1)
+        assert r.recording is None and r.scenario_cfg.scenario == "push"
+        assert r.notice.startswith(f"recorded {out}; replay: ") and (out / "summary.json").is_file()
+    finally:
+        r.loop.close()

@@ -147,3 +147,43 @@ def test_the_marker_button_is_off_in_a_scenario_without_a_marker(app):
     assert app.home_button.disabled
     app._update_scene_objects(Snapshot(target_m=np.array([1.0, 0.0, 0.8])))
     assert not app.home_button.disabled
+
+
+def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, monkeypatch):
+    """Boxes of parts the new scenario lacks are unticked as well as greyed out; the camera panel
+    says there is no camera (naming this scenario) or no frame yet, never the last build's frame;
+    an error plot whose history empties is cleared."""
+    app, _ = app
+    app._show_toggles({"occlusion": True, "model_error": True})
+    app._show_toggles({"occlusion": None, "model_error": None})
+    assert app.toggles["occlusion"].disabled and not app.toggles["occlusion"].value
+    assert not app.toggles["model_error"].value
+    sent = []
+    monkeypatch.setattr(type(app.image), "image", property(lambda self: None, lambda self, v: sent.append(v)))
+    app._update_image(Snapshot(scenario="push", build=1))
+    app._update_image(Snapshot(scenario="push", build=1))  # the same: not sent again
+    app._update_image(Snapshot(scenario="stand", build=2))
+    app._update_image(Snapshot(scenario="gaze", build=3, has_camera=True, image=None, frame=0))
+    assert len(sent) == 3  # each build's own placeholder, not the first one kept
+    plot = app.plots[0]
+    for t in (0.1, 0.2):
+        plot.hist.append((t, 1.0, 2.0))
+    plot.draw()
+    plot.hist.clear()
+    plot.draw()
+    assert np.isnan(plot.handle.data[1]).all()
+
+
+def test_a_gain_typed_while_recording_is_shown_back_as_the_loop_has_it(app):
+    app, _ = app
+    app.gain_task.value = "com"
+    app._show_gains()
+    before = (app.k_slider.value, app.zeta_slider.value, app.w_slider.value)
+    app._recording = True
+    try:
+        app.k_slider.value = before[0] + 5.0  # (its on_update runs _on_gain)
+        app._on_gain(None)
+        assert (app.k_slider.value, app.zeta_slider.value, app.w_slider.value) == before
+        assert app.commands.take()[0].get(("gains", "com")) is None
+    finally:
+        app._recording = False

@@ -172,7 +172,7 @@ class RealTimeRunner:
         the running scenario (and its settings) stay and the notice says why; returns success."""
         scenario_cfg = scenario_cfg or self.scenario_cfg
         settings = self.settings if settings is None else settings
-        self._stop_recording()  # what was recorded so far replays as it is
+        stopped = self._stop_recording()  # what was recorded so far replays as it is (its notice stays)
         self._publish_now(status="building")
         try:
             cfg = fold_settings(scenario_cfg, settings)
@@ -189,7 +189,7 @@ class RealTimeRunner:
         self.loop, self.cfg, self.scenario_cfg, self.settings = loop, cfg, scenario_cfg, dict(settings)
         self.build_count += 1
         self.scene_objects = scene_objects(cfg)
-        self.error = self.notice = ""
+        self.error, self.notice = "", stopped
         self._reset_stats()
         return True
 
@@ -349,10 +349,11 @@ class RealTimeRunner:
         except (OSError, OutputDirError) as exc:  # e.g. --runs names a file
             self.notice = f"cannot record: {exc}"
 
-    def _stop_recording(self, reason: str = "") -> None:
+    def _stop_recording(self, reason: str = "") -> str:
+        """Finish the recording, if any; the notice saying where it went (also returned), else ""."""
         recording, self.recording = self.recording, None
         if recording is None:
-            return
+            return ""
         try:
             recording.finish(reason)
             self.recorded = str(recording.out_dir)
@@ -360,6 +361,7 @@ class RealTimeRunner:
         except Exception as exc:
             traceback.print_exc()
             self.notice = f"the recording in {recording.out_dir} could not be finished: {exc}"
+        return self.notice
 
     # ------------------------------------------------------------------ snapshot
 

@@ -36,7 +36,9 @@ class Snapshot:
     gaze_on: bool = False
     gaze_use_Le_dot: bool = True
     gaze_error_px: tuple | None = None  # the controller's current feature error, in pixels
-    gaze_state: str = "off"             # off | converged | converging | not converging | not visible
+    gaze_state: str = "off"             # off | waiting (no frame yet) | converged | converging |
+                                        # not converging | not visible
+    gaze_on_hand: bool = False          # the gaze centres the wrist's marker, not the target
     com_m: np.ndarray | None = None
     support_hull_xy: np.ndarray | None = None
     balance_margin_m: float = float("nan")
@@ -52,6 +54,7 @@ class Snapshot:
     pushes_left: int = 1                        # pushes a recording can still take (its config holds one)
     fell: bool = False
     fall_reason: str = ""
+    fall_t: float | None = None                 # sim time of the fall
     rtf: float = float("nan")
     deadline_misses: int = 0
     misses_last_s: int = 0
@@ -162,12 +165,12 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
         return
     if loop.cfg.target.enabled:
         watch.target_at(loop.t, loop.sim.target_position())
-    s.gaze_on, s.gaze_use_Le_dot = g.enabled, g.use_Le_dot
+    s.gaze_on, s.gaze_use_Le_dot, s.gaze_on_hand = g.enabled, g.use_Le_dot, bool(loop.gaze_on_wrist)
     s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
     if not g.enabled:
         return
     if not g.visible:
-        s.gaze_state = "not visible"
+        s.gaze_state = "not visible" if loop.perception.frames else "waiting"
         return
     e = g.error()
     s.gaze_error_px = (float(e[0] * loop.camera.fx), float(e[1] * loop.camera.fy))
@@ -203,7 +206,7 @@ def fill_balance(loop, s: Snapshot) -> None:
     if balance.support_hull_xy is not None:
         s.support_hull_xy = balance.support_hull_xy.copy()
         s.balance_margin_m = balance.support_margin_m
-    s.fell, s.fall_reason = loop.monitor.fall.fell, loop.monitor.fall.reason
+    s.fell, s.fall_reason, s.fall_t = loop.monitor.fall.fell, loop.monitor.fall.reason, loop.monitor.fall.t
 
 
 def fill_contacts(loop, s: Snapshot) -> None:

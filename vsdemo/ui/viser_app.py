@@ -31,6 +31,7 @@ STATUS_HZ = 5.0           # status text and the gaze error plot
 TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop to apply it
 SLOW_RTF = 0.9            # the loop below this real-time factor ...
 SLOW_ALERT_S = 3.0        # ... for this long (wall clock): the alert says the run is in slow motion
+NOTICE_S = 30.0           # a notice (the answer to a user's action) stays this long in the alert
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
 SHADOWS = False           # the Shadows checkbox's start: viser's shadow maps (3 extra render passes a
@@ -50,7 +51,8 @@ TOGGLE_LABELS = {
 INSTRUCTIONS = (
     "**Drag the gizmo** (arrows or planes) to move the red target, in the scenarios with one: the robot's gaze "
     "follows it with its whole body while balance stays a hard constraint. Targets out of "
-    "reach or behind the robot are fine: the status says the gaze is not converging. "
+    "reach or behind the robot are fine: the status says the gaze is not converging, or the "
+    "target not visible. "
     "With the hand task on, the second gizmo (with rings) is the hand's goal pose. "
     "**Record** restarts the scenario and saves the session under runs/ as a headless run "
     "(replayable). Orbit: left-drag · pan: right-drag · zoom: wheel."
@@ -79,20 +81,25 @@ def _on_event_loop(callback):
     return run
 
 
-def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
+def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) -> str:
     """The alert above the panels: the most urgent of fall, error, task trouble, notice (the
-    answer to something the user did), slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥
-    SLOW_ALERT_S), pause; a recording's banner."""
+    answer to something the user did, for NOTICE_S after it is first shown: ``notice_for_s``),
+    slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S), pause; a recording's
+    banner."""
     if s.status == "error":
         fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
         text = f"⛔ **{fell}{s.error}**"
     elif s.status == "building":
         text = "⏳ **Building the scenario...**"
     elif s.fell:
-        text = f"⛔ **The robot fell** ({s.fall_reason}, t = {s.t:.2f} s). Press **Reset**."
+        when = f", at t = {s.fall_t:.2f} s" if s.fall_t is not None else ""
+        text = f"⛔ **The robot fell** ({s.fall_reason}{when}). Press **Reset**."
     elif s.gaze_state == "not converging":
         text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
                 "while balance keeps priority (or its gains are too low). Bring the marker back.")
+    elif s.gaze_state == "not visible" and s.gaze_on_hand:
+        text = ("⚠️ **The hand's marker is not in the camera image**: the gaze and hand tasks faded "
+                "out. Move the hand's goal back into view.")
     elif s.gaze_state == "not visible":
         text = ("⚠️ **Target not in the camera image**: the gaze task faded out "
                 "(the robot just stands). Bring the marker back.")
@@ -101,7 +108,7 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0) -> str:
                 "behind a constraint: balance, limits, self-collision keep priority). Move the goal back.")
     elif s.hand_state == "not visible":
         text = "⚠️ **The hand marker is not in the camera image**: the hand task faded out."
-    elif s.notice:
+    elif s.notice and notice_for_s < NOTICE_S:
         text = f"⚠️ {s.notice}"
     elif slow_for_s >= SLOW_ALERT_S:
         text = (f"🐢 **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
@@ -190,6 +197,7 @@ class ErrorPlot:
     def __init__(self, gui, title: str, labels: tuple[str, str], sample, visible: bool = True):
         self.sample = sample  # Snapshot -> (a, b) or None
         self.hist: deque = deque()
+        self._drawn = False  # the plot shows a history (cleared when it empties)
         self.last_t = -1.0
         self.handle = gui.add_uplot(
             data=(np.zeros(2), np.full(2, np.nan), np.full(2, np.nan)),
@@ -214,6 +222,10 @@ class ErrorPlot:
         if len(self.hist) >= 2:
             a = np.array(self.hist, dtype=float)
             self.handle.data = (a[:, 0], a[:, 1], a[:, 2])
+            self._drawn = True
+        elif self._drawn:  # emptied (a reset, another scenario): cleared, not left as it was
+            self.handle.data = (np.zeros(2), np.full(2, np.nan), np.full(2, np.nan))
+            self._drawn = False
 
 
 class App:
@@ -357,6 +369,7 @@ class App:
                          "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
         self.alert = gui.add_markdown("")
         self._slow_since: float | None = None  # wall time the loop fell below SLOW_RTF (None: it is not)
+        self._notice_since: tuple[str, float] = ("", 0.0)  # the notice shown, since when (wall time)
         gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
         with gui.add_folder("Run"):
             scenarios = available_scenarios()
@@ -455,8 +468,8 @@ class App:
                 if sent is not None and (refused or sent[0] == state):
                     del self._toggles_sent[name]  # settled: the loop has it, or refused it
                 pending = name in self._toggles_sent  # a click on its way: leave the box alone
-                if state is not None and not pending and (changed or refused):
-                    box.value = bool(state)
+                if not pending and (changed or refused):
+                    box.value = bool(state)  # (None: unticked, as well as greyed out)
 
     def _on_record(self) -> None:
         s = self.backend.latest()
@@ -536,6 +549,9 @@ class App:
 
     def _on_gain(self, _event) -> None:
         if self._suppress_gain_events:
+            return
+        if self._recording:  # the loop takes no gain while recording (its number box stays editable)
+            self._show_gains()
             return
         task = self.gain_task.value
         if task not in GAIN_TASKS:  # a bad value from a client
@@ -687,14 +703,14 @@ class App:
             self.hand_gizmo.wxyz = tuple(_rot_to_wxyz(s.hand_goal[:3, :3]))
 
     def _update_image(self, s: Snapshot) -> None:
-        if not s.has_camera:
-            if self._last_frame != -2:
-                self._last_frame = -2
-                self.image.image = placeholder_image(f"no camera in scenario '{s.scenario}'")
+        shown = (s.build, s.frame if s.has_camera and s.image is not None else None)
+        if shown == self._last_frame:
             return
-        if s.image is None or s.frame == self._last_frame:
+        self._last_frame = shown
+        if not s.has_camera or s.image is None:  # (a new build's first frame is not taken yet)
+            why = f"no camera in scenario '{s.scenario}'" if not s.has_camera else "waiting for the first frame"
+            self.image.image = placeholder_image(why)
             return
-        self._last_frame = s.frame
         self.image.image = camera_panel_image(s)
         self.updates["image"] += 1
 
@@ -746,7 +762,10 @@ class App:
             self._slow_since = self._slow_since if self._slow_since is not None else now
         else:
             self._slow_since = None
-        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since)
+        if s.notice != self._notice_since[0]:
+            self._notice_since = (s.notice, now)
+        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since,
+                          now - self._notice_since[1])
         if self.alert.content != text:
             self.alert.content = text
 
