@@ -187,3 +187,36 @@ def test_a_gain_typed_while_recording_is_shown_back_as_the_loop_has_it(app):
         assert app.commands.take()[0].get(("gains", "com")) is None
     finally:
         app._recording = False
+
+
+def test_a_scenario_choice_reaches_the_loop_while_the_stream_writes_the_old_one_back(app):
+    """The dropdown, as the checkboxes: the stream writes the loop's scenario back into it until
+    the loop has switched; a choice must still become the command (once it was lost)."""
+    app, port = app
+    shown = app._shown_scenario
+    stop = threading.Event()
+
+    def stale_stream():  # the loop still runs the old scenario: every snapshot says so
+        while not stop.is_set():
+            app._update_status(Snapshot(scenario=shown, status="running"))
+            time.sleep(0.0005)
+
+    stream = threading.Thread(target=stale_stream, daemon=True)
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        camera = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (3.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
+                                               (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
+        ws.send(_encode(camera))
+        wait_for(lambda: len(app.server.get_clients()) > 0, 10, "the client to connect")
+        app.commands.take()
+        stream.start()
+        try:
+            for name in ("stand", "push", "gaze", shown):  # the race was rare: each choice must arrive
+                ws.send(_encode(_messages.GuiUpdateMessage(app.scenario._impl.uuid, {"value": name})))
+                events = []
+                wait_for(lambda: events.extend(app.commands.take()[1]) or ("scenario", name) in events, 10,
+                         f"the choice of {name} to become a command", interval_s=0.01)
+                time.sleep(0.3)  # the old scenario's snapshots keep coming: the choice is not undone
+                assert app.scenario.value == name and ("scenario", shown) not in app.commands.take()[1]
+        finally:
+            stop.set()
+            stream.join()

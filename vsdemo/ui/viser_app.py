@@ -74,7 +74,8 @@ def _on_event_loop(callback):
     """``callback`` as an async viser callback: viser awaits it on its event loop as the client's
     message arrives, so the value a handle holds then is the client's. A plain callback runs
     later in viser's thread pool, after the stream may have written the loop's older state back
-    into the handle (a checkbox click was lost that way), and would send that instead."""
+    into the handle (a checkbox click was lost that way, and once a scenario choice), and would
+    send that instead."""
     async def run(event) -> None:
         callback(event)
 
@@ -255,7 +256,7 @@ class App:
         self._last_frame = -1
         self._last_status = 0.0
         self._last_image_t = 0.0
-        self._shown_scenario = cfg.scenario
+        self._shown_scenario = self._loop_scenario = cfg.scenario  # chosen here / run by the loop
         self._shown_build = -1
         self._object_handles: list = []
         self._stop = threading.Event()
@@ -375,7 +376,7 @@ class App:
             scenarios = available_scenarios()
             self.scenario = gui.add_dropdown("Scenario", options=scenarios,
                                              initial_value=cfg.scenario if cfg.scenario in scenarios else scenarios[0])
-            self.scenario.on_update(self._on_scenario)
+            self.scenario.on_update(_on_event_loop(self._on_scenario))  # (the stream writes it back too)
             self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
             self.pause_button.on_click(self._on_pause)
             self.reset_button = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="red")
@@ -499,7 +500,9 @@ class App:
         s = self.backend.latest()
         return s.target_home_m if s is not None and s.target_m is not None else self.cfg.target.start_m
 
-    def _on_scenario(self, _event) -> None:
+    def _on_scenario(self, event) -> None:
+        if event.client is None:  # the stream writing the loop's scenario back, not a user's choice
+            return
         name = self.scenario.value
         if name not in available_scenarios() or name == self._shown_scenario:
             return
@@ -733,9 +736,13 @@ class App:
         self._update_alert(s)
         self._sanitize_gui()
         self.status_md.content = self._status_text(s)
-        if s.scenario and s.status != "building" and self.scenario.value != s.scenario \
-                and self._shown_scenario == s.scenario:
-            self.scenario.value = s.scenario
+        if s.scenario and s.status != "building" and s.scenario != self._loop_scenario:
+            # The loop switched (this tab's choice, another tab's, a replay): shown. Written on a
+            # change only, as the checkboxes are: written from every snapshot, the old name raced
+            # a choice on its way and undid it.
+            self._loop_scenario = self._shown_scenario = s.scenario
+            if self.scenario.value != s.scenario:
+                self.scenario.value = s.scenario
 
     def _sanitize_gui(self) -> None:
         """Put back valid values where a client wrote garbage into a GUI element.
