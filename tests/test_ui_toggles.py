@@ -220,3 +220,11 @@ def test_a_scenario_choice_reaches_the_loop_while_the_stream_writes_the_old_one_
         finally:
             stop.set()
             stream.join()
+
+
+def test_a_push_force_out_of_range_is_clamped_as_the_gains_are(app):
+    app, _ = app
+    for typed, shown in ((1000.0, 300.0), (-50.0, 0.0), (float("nan"), 60.0), (120.0, 120.0)):
+        app.push_force.value = typed
+        app._sanitize_gui()
+        assert app.push_force.value == shown, typed

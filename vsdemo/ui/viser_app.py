@@ -754,10 +754,11 @@ class App:
         for dropdown in (self.gain_task, self.push_dir, self.scenario):
             if dropdown.value not in dropdown.options:
                 dropdown.value = dropdown.options[0] if dropdown is not self.scenario else self._shown_scenario
-        for slider, (lo, hi) in ((self.push_force, (0.0, PUSH_MAX_N)),):
-            v = slider.value
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                slider.value = 60.0
+        v = self.push_force.value  # clamped into its range, as the gains are (garbage: the default)
+        if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            self.push_force.value = 60.0
+        elif not 0.0 <= v <= PUSH_MAX_N:
+            self.push_force.value = min(max(float(v), 0.0), PUSH_MAX_N)
         task = self.gain_task.value
         shown = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
         if task in self._gains and clamp_gains(shown, task) != tuple(shown):
