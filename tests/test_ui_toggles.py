@@ -8,6 +8,7 @@ plays the stream with a snapshot from before the click, as fast as it can."""
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -49,6 +50,32 @@ def app():
     server.stop()
 
 
+@contextlib.contextmanager
+def client_while_a_stale_stream_runs(app, port: int, write_back):
+    """A raw websocket client of the app (connected: viser counts a client from its first camera
+    message), while a thread calls ``write_back()`` as fast as it can, as the stream does with
+    snapshots the loop took before a user's change reached it."""
+    stop = threading.Event()
+
+    def stale_stream():
+        while not stop.is_set():
+            write_back()
+            time.sleep(0.0005)
+
+    stream = threading.Thread(target=stale_stream, daemon=True)
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        camera = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (3.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
+                                               (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
+        ws.send(_encode(camera))
+        wait_for(lambda: len(app.server.get_clients()) > 0, 10, "the client to connect")
+        stream.start()
+        try:
+            yield ws
+        finally:
+            stop.set()
+            stream.join()
+
+
 def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app, monkeypatch):
     ack_s = 3.0  # TOGGLE_ACK_S, longer: the click's round trip must fit in it on a loaded machine
     monkeypatch.setattr(viser_app, "TOGGLE_ACK_S", ack_s)
@@ -57,35 +84,18 @@ def test_a_click_reaches_the_loop_while_older_snapshots_arrive(app, monkeypatch)
     app._show_toggles(before)
     box = app.toggles["self_collision"]
     assert box.value is True
-    stop = threading.Event()
-
-    def stale_stream():  # the loop has not applied the click yet: every snapshot still says True
-        while not stop.is_set():
-            app._show_toggles(before)
-            time.sleep(0.0005)
-
-    stream = threading.Thread(target=stale_stream, daemon=True)
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
-        # viser counts a client as connected from its first camera message.
-        camera = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (3.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
-                                               (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
-        ws.send(_encode(camera))
-        wait_for(lambda: len(app.server.get_clients()) > 0, 10, "the client to connect")
-        stream.start()
-        try:
-            click = _messages.GuiUpdateMessage(box._impl.uuid, {"value": False})
-            t_click = time.monotonic()
-            ws.send(_encode(click))
-            settings = {}
-            wait_for(lambda: settings.update(app.commands.take()[0]) or "self_collision" in settings, 10,
-                     "the click to become a command", interval_s=0.01)
-            assert settings["self_collision"] is False
-            assert box.value is False  # the older snapshots do not flip it back...
-            wait_for(lambda: box.value is True, ack_s + 10, "the loop's state to be shown", interval_s=0.01)
-            assert time.monotonic() - t_click >= ack_s  # ...but the loop's state wins once TOGGLE_ACK_S has passed
-        finally:
-            stop.set()
-            stream.join()
+    # the loop has not applied the click yet: every snapshot still says True
+    with client_while_a_stale_stream_runs(app, port, lambda: app._show_toggles(before)) as ws:
+        click = _messages.GuiUpdateMessage(box._impl.uuid, {"value": False})
+        t_click = time.monotonic()
+        ws.send(_encode(click))
+        settings = {}
+        wait_for(lambda: settings.update(app.commands.take()[0]) or "self_collision" in settings, 10,
+                 "the click to become a command", interval_s=0.01)
+        assert settings["self_collision"] is False
+        assert box.value is False  # the older snapshots do not flip it back...
+        wait_for(lambda: box.value is True, ack_s + 10, "the loop's state to be shown", interval_s=0.01)
+        assert time.monotonic() - t_click >= ack_s  # ...but the loop's state wins once TOGGLE_ACK_S has passed
 
 
 def test_the_loops_own_changes_are_shown(app):
@@ -194,32 +204,17 @@ def test_a_scenario_choice_reaches_the_loop_while_the_stream_writes_the_old_one_
     the loop has switched; a choice must still become the command (once it was lost)."""
     app, port = app
     shown = app._shown_scenario
-    stop = threading.Event()
-
-    def stale_stream():  # the loop still runs the old scenario: every snapshot says so
-        while not stop.is_set():
-            app._update_status(Snapshot(scenario=shown, status="running"))
-            time.sleep(0.0005)
-
-    stream = threading.Thread(target=stale_stream, daemon=True)
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
-        camera = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (3.0, 0.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
-                                               (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
-        ws.send(_encode(camera))
-        wait_for(lambda: len(app.server.get_clients()) > 0, 10, "the client to connect")
-        app.commands.take()
-        stream.start()
-        try:
-            for name in ("stand", "push", "gaze", shown):  # the race was rare: each choice must arrive
-                ws.send(_encode(_messages.GuiUpdateMessage(app.scenario._impl.uuid, {"value": name})))
-                events = []
-                wait_for(lambda: events.extend(app.commands.take()[1]) or ("scenario", name) in events, 10,
-                         f"the choice of {name} to become a command", interval_s=0.01)
-                time.sleep(0.3)  # the old scenario's snapshots keep coming: the choice is not undone
-                assert app.scenario.value == name and ("scenario", shown) not in app.commands.take()[1]
-        finally:
-            stop.set()
-            stream.join()
+    app.commands.take()
+    # the loop still runs the old scenario: every snapshot says so
+    with client_while_a_stale_stream_runs(app, port, lambda: app._update_status(Snapshot(scenario=shown,
+                                                                                        status="running"))) as ws:
+        for name in ("stand", "push", "gaze", shown):  # the race was rare: each choice must arrive
+            ws.send(_encode(_messages.GuiUpdateMessage(app.scenario._impl.uuid, {"value": name})))
+            events = []
+            wait_for(lambda: events.extend(app.commands.take()[1]) or ("scenario", name) in events, 10,
+                     f"the choice of {name} to become a command", interval_s=0.01)
+            time.sleep(0.3)  # the old scenario's snapshots keep coming: the choice is not undone
+            assert app.scenario.value == name and ("scenario", shown) not in app.commands.take()[1]
 
 
 def test_a_push_force_out_of_range_is_clamped_as_the_gains_are(app):
