@@ -149,14 +149,14 @@ def test_the_gain_sliders_take_the_chosen_tasks_range(app):
     assert app.zeta_slider.min == 0.5
 
 
-def test_the_marker_button_is_off_in_a_scenario_without_a_marker(app):
-    """"Bring the marker back" is greyed out when the scenario has no target, as the boxes of the
-    parts it lacks are."""
+def test_the_marker_buttons_are_off_in_a_scenario_without_a_marker(app):
+    """"Bring the marker back" and "Play script" (the target's moves) are greyed out when the
+    scenario has no target, as the boxes of the parts it lacks are."""
     app, _ = app
     app._update_scene_objects(Snapshot(target_m=None))
-    assert app.home_button.disabled
+    assert app.home_button.disabled and app.script_button.disabled
     app._update_scene_objects(Snapshot(target_m=np.array([1.0, 0.0, 0.8])))
-    assert not app.home_button.disabled
+    assert not app.home_button.disabled and not app.script_button.disabled
 
 
 def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, monkeypatch):

@@ -627,7 +627,7 @@ class App:
             self.updates["status"] += 1
 
     def _update_scene_objects(self, s: Snapshot) -> None:
-        self.home_button.disabled = s.target_m is None  # no marker to bring back
+        self.home_button.disabled = self.script_button.disabled = s.target_m is None  # no marker to move
         for handle in self._object_handles:
             handle.remove()
         self._object_handles = []
