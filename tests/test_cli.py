@@ -75,6 +75,8 @@ BAD_INPUTS = [
     (["--headless", "--scenario", "hand_pbvs_model_error", "--set", "hand.hand=left_foot", "--out", "{tmp}/o"],
      "hand.hand: robot jvrc1 has no hand 'left_foot'"),
     (["--headless", "--config", "{tmp}/gazee.yaml", "--out", "{tmp}/o"], "scenario: unknown scenario 'gazee'"),
+    (["--headless", "--set", "initial_posture=[{joint: FOO, angle_rad: 0.0}]", "--out", "{tmp}/o"],
+     "initial_posture[0].joint: unknown joint 'FOO'"),
     (["--host", "", "--port", "0"], "--host: an empty address (this machine only: --host 127.0.0.1)"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
@@ -203,16 +205,17 @@ def test_bench_ui_help(capsys):
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="CPU times come from /proc")
 def test_bench_ui_splits_the_cores_by_process_tree():
-    """A child that burns 0.3 s of CPU counts as the loop when it is the loop's process, as the
-    browser when it is any other child (CPU time of the process trees, from /proc)."""
+    """A child that burns 0.5 s of CPU counts as the loop when it is the loop's process, as the
+    browser when it is any other child (CPU time of the process trees, from /proc, whose tick
+    accounting may count a few 10 ms ticks short: 0.29 s of a 0.3 s burn was seen)."""
     from vsdemo.bench_ui import _cpu_seconds
 
-    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass\ntime.sleep(60)"
+    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.5: pass\ntime.sleep(60)"
     children = [subprocess.Popen([sys.executable, "-c", burn]) for _ in range(2)]
     loop, other = children
     try:
         deadline = time.monotonic() + 30
-        while (cpu := _cpu_seconds(loop.pid))["loop"] < 0.3 or cpu["browser"] < 0.3:
+        while (cpu := _cpu_seconds(loop.pid))["loop"] < 0.45 or _cpu_seconds(other.pid)["loop"] < 0.45:
             assert time.monotonic() < deadline, cpu
             time.sleep(0.1)
         cpu = _cpu_seconds(loop.pid)
@@ -371,8 +374,7 @@ def test_a_full_disk_stops_the_run_in_one_line(tmp_path, monkeypatch, capsys, su
     assert main(["--headless", "--duration", "3", "--quiet", "--out", str(out)]) == 1
     err = capsys.readouterr()
     if summary_too:
-        assert err.err.strip() == f"error: {out / 'summary.json'}: No space left on device (the run stopped; " \
-                                  "its log is readable up to its last complete chunk)"
+        assert err.err.strip() == f"error: {out / 'summary.json'}: No space left on device (the run stopped)"
     else:
         summary = json.loads((out / "summary.json").read_text())
         assert not summary["complete"] and "No space left on device" in summary["stopped_reason"]

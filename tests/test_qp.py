@@ -78,13 +78,14 @@ def test_objective_is_the_weighted_least_squares_sum(robot):
     assert np.linalg.eigvalsh(problem.H).min() > 0  # strictly convex (regularizers)
 
 
-@pytest.mark.parametrize("solver,tol", [("daqp", 1e-9), ("osqp", None)])
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_solution_satisfies_hard_constraints(robot, solver, tol, seed):
-    """Dynamics rows, foot accelerations, friction cones, normal forces: with DAQP to 1e-9 of the
-    rows' magnitude, the weight mg (round-off: 4e-10 N measured, on forces of ~100 N); with
-    OSQP to its stated tolerance eps_abs + eps_rel · max(|Ax|, |z|) (scaled by 10 for OSQP's
-    internal Ruiz scaling, which measures residuals in its own units)."""
+def test_solution_satisfies_hard_constraints(robot, solver, seed):
+    """Dynamics rows, foot accelerations, friction cones, normal forces: with DAQP the rows in
+    newtons (dynamics, cones, normal forces) to 1e-11 of their magnitude, the weight mg (6e-9 N;
+    round-off reached 4e-10 N on forces of ~100 N), the feet's accelerations to 1e-8; with OSQP
+    to its stated tolerance eps_abs + eps_rel · max(|Ax|, |z|) (scaled by 10 for OSQP's internal
+    Ruiz scaling, which measures residuals in its own units), for every row."""
     ctrl, q0 = make_controller(robot, f"controller.solver={solver}")
     q, v = perturbed_state(robot, q0, seed)
     for _ in range(3 if solver == "osqp" else 1):  # OSQP: the warm-started steady state
@@ -103,14 +104,16 @@ def test_solution_satisfies_hard_constraints(robot, solver, tol, seed):
     mu = ctrl.cfg.contacts.friction_coefficient
     cone = np.concatenate([np.abs(F[:, 0]) - mu * F[:, 2], np.abs(F[:, 1]) - mu * F[:, 2]])
     normal = ctrl.cfg.contacts.min_normal_force_N - F[:, 2]
-    if tol is not None:
-        tol *= robot.mass * 9.81
+    mg = robot.mass * 9.81
+    if solver == "daqp":
+        tol_N, tol_feet = 1e-11 * mg, 1e-8
     else:
         # OSQP stops at ‖Ax − z‖∞ ≤ eps_abs + eps_rel · max(‖Ax‖∞, ‖z‖∞) on its scaled problem;
         # measured back in physical units, allow 10× that with the rows' magnitude (~mg).
         eps = ctrl.cfg.osqp_eps
-        tol = 10 * (eps + eps * robot.mass * 9.81)
-    for name, residual in [("dynamics", np.abs(dyn)), ("feet", np.abs(foot)), ("cone", cone), ("normal", normal)]:
+        tol_N = tol_feet = 10 * (eps + eps * mg)
+    for name, residual, tol in [("dynamics", np.abs(dyn), tol_N), ("feet", np.abs(foot), tol_feet),
+                                ("cone", cone, tol_N), ("normal", normal, tol_N)]:
         assert np.max(residual) < tol, (name, np.max(residual), tol)
     tau = cmd.tau_Nm
     assert np.all(np.abs(tau) <= robot.tau_max + 1e-6)

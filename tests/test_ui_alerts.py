@@ -89,5 +89,8 @@ def test_a_notice_leaves_the_alert_after_a_while(monkeypatch):
         assert app.alert.content == ""
         app._update_alert(running(rtf=1.0, notice="recorded runs/y"))  # a new notice is shown afresh
         assert "recorded runs/y" in app.alert.content
+        clock[0] += NOTICE_S
+        app._update_alert(running(rtf=1.0, notice="recorded runs/y", notice_count=1))  # the same text again
+        assert "recorded runs/y" in app.alert.content
     finally:
         server.stop()

@@ -175,8 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             except OSError as exc:  # the output could not be written, the summary neither (a full disk)
                 from .headless import os_error_message
 
-                print(f"error: {os_error_message(exc)} (the run stopped; its log is readable up to its "
-                      f"last complete chunk)", file=sys.stderr)
+                print(f"error: {os_error_message(exc)} (the run stopped)", file=sys.stderr)
                 return 1
             print(f"{out / 'summary.json'}: {summary['sim_time_s']:.2f} s simulated, "
                   f"RTF {summary['realtime_factor']:.2f}, {verdict(summary)}")

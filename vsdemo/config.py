@@ -324,10 +324,11 @@ class _UniqueKeyLoader(yaml.SafeLoader):
     """PyYAML's safe loader, refusing a key given twice in one mapping (it keeps the last one)."""
 
     def construct_mapping(self, node, deep=False):
-        keys = [self.construct_object(k, deep=deep) for k, _ in node.value]
+        own = [k for k, _ in node.value if k.tag != "tag:yaml.org,2002:merge"]  # (`<<:` may override)
+        keys = [self.construct_object(k, deep=deep) for k in own]
         for i, key in enumerate(keys):
             if key in keys[:i]:
-                mark = node.value[i][0].start_mark
+                mark = own[i].start_mark
                 raise ConfigError(f"{mark.name} (line {mark.line + 1}): {key} given twice")
         return super().construct_mapping(node, deep=deep)
 
@@ -491,7 +492,7 @@ def _check_relations(cfg: RunConfig) -> None:
     if cfg.duration_s < cfg.sim.dt_control_s - 1e-12:
         raise ConfigError(f"duration_s: must be at least one control period ({cfg.sim.dt_control_s:g} s), "
                           f"got {cfg.duration_s:g}")
-    if cfg.camera.rate_hz * cfg.sim.dt_control_s > 1.0 + 1e-9:  # frames are taken at control ticks
+    if cfg.camera.enabled and cfg.camera.rate_hz * cfg.sim.dt_control_s > 1.0 + 1e-9:  # frames at control ticks
         raise ConfigError(f"camera.rate_hz: at most one frame per control period ({1.0 / cfg.sim.dt_control_s:g} Hz), "
                           f"got {cfg.camera.rate_hz:g}")
     physics_dt_s = cfg.sim.dt_control_s / cfg.sim.physics_substeps

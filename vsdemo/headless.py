@@ -206,7 +206,11 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
     a tick or of a log write would leave them one row apart). Installed here also when the shell
     started the process with SIGINT ignored (a background job of a non-interactive shell)."""
     loop = ClosedLoop(cfg, robot)
-    recording = RecordedRun(loop, out_dir, video)
+    try:
+        recording = RecordedRun(loop, out_dir, video)
+    except BaseException:  # (a full disk already: config.yaml not written) the loop still closes
+        loop.close()
+        raise
     interrupted = threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -217,7 +221,11 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
     try:
         while loop.tick < n_ticks and not interrupted.is_set():
             loop.step()
-            recording.after_tick()
+            try:
+                recording.after_tick()
+            except OSError as exc:  # the output folder takes no more (a full disk): stopped there
+                reason = f"the output could not be written: {os_error_message(exc)}"
+                break
             progress.update(loop.t, loop.wall_time_s)
             if loop.monitor.fall.fell:
                 reason = "fell"
@@ -226,8 +234,6 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
             complete = not interrupted.is_set()
     except KeyboardInterrupt:  # not the main thread: Python's own handler
         interrupted.set()
-    except OSError as exc:  # the output folder takes no more (a full disk): stopped, as interrupted
-        reason = f"the output could not be written: {os_error_message(exc)}"
     finally:
         if interrupted.is_set():
             reason = "interrupted"
@@ -279,18 +285,19 @@ def report(run_dir: Path) -> dict:
         raise ConfigError(f"{run_dir / 'config.yaml'}: {exc}") from None
     log = read_log(run_dir / "log")
     old_path = run_dir / "summary.json"
+    missing = "no summary.json"
     try:
         old = read_summary(old_path) if old_path.is_file() else {}
     except ValueError:  # unreadable: made afresh from the log, as for a run killed before its summary
-        old = {}
+        old, missing = {}, "summary.json unreadable"
     run = {k: old[k] for k in (*TIMING_FIELDS, "fall_reason", "fall_time_s", "final_joint_angles_rad") if k in old}
     run["complete"], run["stopped_reason"] = old.get("complete", False), old.get("stopped_reason", "")
     if not old:  # no summary.json (a killed run): how it ended, as far as the log tells
         fell = np.flatnonzero(log["truth.fell"])
         run["complete"] = len(log["t"]) == round(cfg.duration_s / cfg.sim.dt_control_s) and not len(fell)
-        run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else "unknown: no summary.json"
+        run["stopped_reason"] = "fell" if len(fell) else "" if run["complete"] else f"unknown: {missing}"
         if len(fell):
-            run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), "reason unknown: no summary.json"
+            run["fall_time_s"], run["fall_reason"] = float(log["t"][fell[0]]), f"reason unknown: {missing}"
         run.update(_logged_timing_fields(log, cfg))
     summary = summarize(cfg, log, run)
     summary["success"] = verdict(scenario_class(cfg).success_failures(summary))

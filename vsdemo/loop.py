@@ -58,6 +58,9 @@ def check_against_robot(cfg: RunConfig, robot: Robot) -> None:
     """The config's fields that name a part of the robot: ConfigError (one line) for a part it lacks."""
     if cfg.model_error.enabled and cfg.model_error.joint not in robot.joint_names:
         raise ConfigError(f"model_error.joint: unknown joint {cfg.model_error.joint!r}")
+    for i, j in enumerate(cfg.initial_posture):
+        if j.joint not in robot.joint_names:
+            raise ConfigError(f"initial_posture[{i}].joint: unknown joint {j.joint!r}")
     if cfg.hand.enabled:
         if cfg.hand.hand not in robot.hand_frame_ids:
             raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {cfg.hand.hand!r}")

@@ -4,7 +4,8 @@
 
     complete            bool   false when the run was cut short (Ctrl-C, a fall, an error, a full disk)
     stopped_reason      str    "" | "fell" | "interrupted" | "error: ..." (a UI recording) |
-                               "the output could not be written: ..." | "unknown: no summary.json"
+                               "the output could not be written: ..." | "unknown: no summary.json" |
+                               "unknown: summary.json unreadable"
                                (``report`` of a run killed before its summary)
     scenario, robot, command, solver, seed
     fell                bool   base height/tilt left its band, or a non-foot body touched ground

@@ -113,6 +113,16 @@ def fold_settings(cfg: RunConfig, settings: dict) -> RunConfig:
 class RealTimeRunner:
     """Runs one ClosedLoop in real time, applying :class:`Commands` and publishing snapshots."""
 
+    @property
+    def notice(self) -> str:
+        return self._notice
+
+    @notice.setter
+    def notice(self, text: str) -> None:
+        self._notice = text
+        if text:
+            self.notice_count += 1
+
     def __init__(self, cfg: RunConfig, commands: Commands, publish: Callable[[Snapshot], None],
                  stop: threading.Event | Any, runs_dir: Path):
         self.scenario_cfg = cfg  # the scenario as started (command-line --set included)
@@ -124,6 +134,7 @@ class RealTimeRunner:
         self.loop: ClosedLoop | None = None
         self.paused = False
         self.error = ""
+        self.notice_count = 0  # notices given so far: the same text given again is a new notice
         self.notice = ""   # a non-fatal message for the UI (a scenario that did not build, ...)
         self.seq = 0
         self.settings: dict[Any, Any] = {}  # toggles and gains: folded into every build
@@ -369,7 +380,7 @@ class RealTimeRunner:
         self.seq += 1
         loop = self.loop
         s = Snapshot(seq=self.seq, scenario=self.scenario_cfg.scenario, error=self.error, notice=self.notice,
-                     recorded=self.recorded, **self.stats())
+                     notice_count=self.notice_count, recorded=self.recorded, **self.stats())
         if status is not None:
             s.status = status
         elif self.error:

@@ -21,6 +21,7 @@ class Snapshot:
     status: str = "starting"           # starting | running | paused | building | error
     error: str = ""                     # fatal for this scenario: Reset or choose another
     notice: str = ""                    # non-fatal (e.g. a scenario that did not build)
+    notice_count: int = 0               # counts notices: the same text given again is a new one
     t: float = 0.0
     q: np.ndarray | None = None         # sim truth: base position, quaternion xyzw, joints
     target_m: np.ndarray | None = None  # the sphere's position in the simulator

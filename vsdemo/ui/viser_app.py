@@ -370,7 +370,7 @@ class App:
                          "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
         self.alert = gui.add_markdown("")
         self._slow_since: float | None = None  # wall time the loop fell below SLOW_RTF (None: it is not)
-        self._notice_since: tuple[str, float] = ("", 0.0)  # the notice shown, since when (wall time)
+        self._notice_since: tuple[tuple, float] = (("", 0), 0.0)  # the notice (text, count) shown, since when
         gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
         with gui.add_folder("Run"):
             scenarios = available_scenarios()
@@ -550,9 +550,9 @@ class App:
         finally:
             self._suppress_gain_events = False
 
-    def _on_gain(self, _event) -> None:
-        if self._suppress_gain_events:
-            return
+    def _on_gain(self, event) -> None:
+        if self._suppress_gain_events or (event is not None and event.client is None):
+            return  # the server's own write (_show_gains, from any thread), not a user's
         if self._recording:  # the loop takes no gain while recording (its number box stays editable)
             self._show_gains()
             return
@@ -770,8 +770,8 @@ class App:
             self._slow_since = self._slow_since if self._slow_since is not None else now
         else:
             self._slow_since = None
-        if s.notice != self._notice_since[0]:
-            self._notice_since = (s.notice, now)
+        if (s.notice, s.notice_count) != self._notice_since[0]:
+            self._notice_since = ((s.notice, s.notice_count), now)
         text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since,
                           now - self._notice_since[1])
         if self.alert.content != text:
