@@ -351,9 +351,10 @@ def test_convergence_watch_says_not_converging_after_an_unreachable_move():
     assert stuck[-1][1] == "not converging"
 
 
-def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path):
+def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path, monkeypatch):
     """Choosing another scenario (or Reset) while recording finishes the recording; the notice
-    with its folder and replay command outlives the rebuild (the rebuild cleared it)."""
+    with its folder and replay command outlives the rebuild (the rebuild cleared it), and a
+    rebuild that fails says both."""
     r = make_runner("stand", tmp_path)
     try:
         r.commands.event("record", True)
@@ -363,5 +364,17 @@ def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path):
         step(r, 1)
         assert r.recording is None and r.scenario_cfg.scenario == "push"
         assert r.notice.startswith(f"recorded {out}; replay: ") and (out / "summary.json").is_file()
+        r.commands.event("record", True)  # again, then a scenario that does not build: both said
+        step(r, 5)
+        out = r.recording.out_dir
+
+        def no_build(cfg):
+            raise RuntimeError("no such thing")
+
+        monkeypatch.setattr("vsdemo.ui.runner.ClosedLoop", no_build)
+        assert not r.build(load_run_config("gaze", assignments=LIGHT))
+        assert r.notice.startswith(f"recorded {out}; replay: ") and r.notice.endswith(
+            "; could not build scenario 'gaze': no such thing"), r.notice
+        assert r.scenario_cfg.scenario == "push" and r.error == ""  # the running scenario stays
     finally:
         r.loop.close()

@@ -189,7 +189,8 @@ class RealTimeRunner:
             cfg = fold_settings(scenario_cfg, settings)
             loop = ClosedLoop(cfg)
         except Exception as exc:
-            self.notice = f"could not build scenario {scenario_cfg.scenario!r}: {exc}"
+            failed = f"could not build scenario {scenario_cfg.scenario!r}: {exc}"
+            self.notice = f"{stopped}; {failed}" if stopped else failed  # where a recording went, too
             traceback.print_exc()
             if self.loop is None:
                 self.error = self.notice
