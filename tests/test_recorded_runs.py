@@ -276,7 +276,7 @@ def test_a_standing_run_that_sways_or_slips_fails():
     def failures(scenario="stand", **fields):
         summary = {"scenario": scenario, "fell": False, "complete": True, "sim_time_s": 10.0, "qp_failures": 0,
                    "min_support_margin_m": 0.05, "max_foot_slip_m": 0.001, **fields}
-        return SCENARIOS["stand"].balance_failures(summary)
+        return SCENARIOS[scenario].success_failures(summary)
 
     assert failures() == []
     assert failures(min_support_margin_m=0.01) == ["CoM support margin 0.01 m < 0.02 m"]

@@ -601,7 +601,8 @@ def config_from_data(data: dict) -> RunConfig:
     """A checked RunConfig from complete raw data (e.g. ``to_plain`` of a config, modified)."""
     cfg = build(RunConfig, data)
     if cfg.scenario not in available_scenarios():  # (e.g. a config file's own scenario: field)
-        raise ConfigError(f"scenario: unknown scenario {cfg.scenario!r}; choose one of: {', '.join(available_scenarios())}")
+        raise ConfigError(f"scenario: unknown scenario {cfg.scenario!r}; "
+                          f"choose one of: {', '.join(available_scenarios())}")
     _check_relations(cfg)
     return cfg
 

@@ -4,8 +4,9 @@ Decision variables x = [q̈ (nv), f (3 per sole corner, world axes)]. Hard const
 floating-base dynamics, contacting feet held (6D acceleration −k J q̇: a residual velocity is
 damped), friction pyramids and unilateral normal forces, joint limits (velocity dampers) and
 velocity limits, torque limits, self-collision (velocity dampers on distances); the visibility
-inequalities of Sec. III are added by the loop (:meth:`add_constraint`). Objectives, weighted (eq. 32): CoM, base orientation, posture, small regularizers (the base orientation and
-the regularizers are additions to the paper's list); the weights are ordered as a pseudo-hierarchy
+inequalities of Sec. III are added by the loop (:meth:`add_constraint`). Objectives, weighted
+(eq. 32): CoM, base orientation, posture, small regularizers (the base orientation and the
+regularizers are additions to the paper's list); the weights are ordered as a pseudo-hierarchy
 in the spirit of eq. 33 (see configs/default.yaml; the inequality itself is not checked). A failed
 solve never raises out of :meth:`step`: the command falls back to damping the joint velocities
 (q̈ = −k q̇) with the last valid forces, and the failure is counted.

@@ -170,7 +170,7 @@ class RecordedRun:
         try:
             self.recorder.close()
         except OSError as exc:  # the log's last rows not written (a full disk): said in the summary
-            complete, reason = False, reason or f"the output could not be written: {os_error_message(exc)}"
+            complete, reason = False, reason or not_written(exc)
         if self.videos is not None:
             self.videos.close()
         log = self.recorder.log()
@@ -224,7 +224,7 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
             try:
                 recording.after_tick()
             except OSError as exc:  # the output folder takes no more (a full disk): stopped there
-                reason = f"the output could not be written: {os_error_message(exc)}"
+                reason = not_written(exc)
                 break
             progress.update(loop.t, loop.wall_time_s)
             if loop.monitor.fall.fell:
@@ -251,6 +251,11 @@ def run_headless(cfg: RunConfig, out_dir: Path | None = None, show_progress: boo
 def os_error_message(exc: OSError) -> str:
     """'FILE: what went wrong', from an OSError (one line)."""
     return f"{exc.filename}: {exc.strerror}" if exc.filename and exc.strerror else str(exc)
+
+
+def not_written(exc: OSError) -> str:
+    """The stopped_reason of a run whose outputs could not be written."""
+    return f"the output could not be written: {os_error_message(exc)}"
 
 
 def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:

@@ -5,10 +5,10 @@ Frame schedule: a frame is taken at the first control tick at or after each mult
 1 / rate_hz (lock-step with sim time, so headless runs are deterministic); it is rendered from
 the simulator's state at the start of that tick and used in the same tick (latency: 0 to one
 control period; the lockstep pipeline, ``camera.pipeline``, uses it one frame later, its points
-predicted on to the present with the camera twists since). Between frames the image point is PREDICTED with the camera's own motion
-(``vision.hold: predict``): x, y, Z are integrated with eq. 7 and 19 using the camera twist
-from the controller's model (encoders + base estimate), never from ground truth; ``zoh`` holds
-the last measurement instead. A frame without a detection flags the feature lost.
+predicted on to the present with the camera twists since). Between frames the image point is
+PREDICTED with the camera's own motion (``vision.hold: predict``): x, y, Z are integrated with
+eq. 7 and 19 using the camera twist from the controller's model (encoders + base estimate),
+never from ground truth; ``zoh`` holds the last measurement instead. A frame without a detection flags the feature lost.
 """
 
 from __future__ import annotations

@@ -86,11 +86,7 @@ def figure_title(cfg: RunConfig, what: str, figure: int) -> str:
 
 
 class Scenario:
-    """Balance only: stand in half-sitting (a push, if configured, is applied by the loop)."""
-
-    # Success criteria of standing (CoM > 2 cm inside the support polygon, slip < 5 mm).
-    min_support_margin_m = 0.02
-    max_foot_slip_m = 0.005
+    """Balance only: the base of every scenario (a push, if configured, is applied by the loop)."""
 
     def __init__(self, loop: ClosedLoop):
         self.loop = loop
@@ -112,13 +108,10 @@ class Scenario:
     @classmethod
     def balance_failures(cls, summary: dict) -> list[str]:
         """The criteria of every scenario: no fall, no QP failure, a run that ran to its end (else
-        not shown), a push (``push`` needs one) over before the end (else not shown), and for
-        ``stand`` its margin and slip."""
+        not shown), a push over before the end (else not shown)."""
         failures = []
         push = summary.get("push")
-        if push is None and summary["scenario"] == "push":
-            failures.append("push: the push was off (push.enabled: false), the scenario's criteria cannot be met")
-        elif push is not None and push["time_s"] + push["duration_s"] > summary["sim_time_s"] + 1e-9:
+        if push is not None and push["time_s"] + push["duration_s"] > summary["sim_time_s"] + 1e-9:
             failures.append(NotShown(f"push: the push at {push['time_s']:g} s is not in the run "
                                      f"(it ends at {summary['sim_time_s']:.2f} s)"))
         if summary["fell"]:
@@ -128,12 +121,6 @@ class Scenario:
                                      f"({summary['stopped_reason'] or 'reason unknown'}), before its end"))
         if summary["qp_failures"]:
             failures.append(f"{summary['qp_failures']} QP failures")
-        if summary["scenario"] == "stand":  # the standing criteria; other scenarios move on purpose
-            margin = summary["min_support_margin_m"]
-            if margin is None or margin < cls.min_support_margin_m:
-                failures.append(f"CoM support margin {margin} m < {cls.min_support_margin_m} m")
-            if summary["max_foot_slip_m"] > cls.max_foot_slip_m:
-                failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {cls.max_foot_slip_m} m")
         return failures
 
     @classmethod
@@ -191,6 +178,35 @@ class Scenario:
         plot_balance(log, path, title=f"{cfg.scenario}: balance",
                      push_times_s=[cfg.push.time_s] if cfg.push.enabled else [])
         return [path]
+
+
+class StandScenario(Scenario):
+    """Stand in half-sitting: balance, and the standing criteria (the other scenarios move on
+    purpose): the CoM > 2 cm inside the support polygon, slip < 5 mm."""
+
+    min_support_margin_m = 0.02
+    max_foot_slip_m = 0.005
+
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        failures = cls.balance_failures(summary)
+        margin = summary["min_support_margin_m"]
+        if margin is None or margin < cls.min_support_margin_m:
+            failures.append(f"CoM support margin {margin} m < {cls.min_support_margin_m} m")
+        if summary["max_foot_slip_m"] > cls.max_foot_slip_m:
+            failures.append(f"foot slip {summary['max_foot_slip_m']:.4f} m > {cls.max_foot_slip_m} m")
+        return failures
+
+
+class PushScenario(Scenario):
+    """A push on the torso, taken standing: balance, with the push in the run."""
+
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        failures = cls.balance_failures(summary)
+        if "push" not in summary:
+            failures.append("push: the push was off (push.enabled: false), the scenario's criteria cannot be met")
+        return failures
 
 
 class GazeScenario(Scenario):
@@ -547,8 +563,8 @@ class SelfCollisionScenario(HandScenario):
 
 
 SCENARIOS: dict[str, type[Scenario]] = {
-    "stand": Scenario,
-    "push": Scenario,
+    "stand": StandScenario,
+    "push": PushScenario,
     "gaze": GazeScenario,
     "gaze_occlusion": VisibilityScenario,
     "fov": VisibilityScenario,

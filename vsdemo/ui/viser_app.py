@@ -249,7 +249,6 @@ class App:
         self._add_camera_panel(server.gui)
         self._add_controls(server.gui, cfg)
         self._gains: dict[str, tuple[float, float, float]] = self._config_gains(cfg)
-        self._suppress_gain_events = False
         self._show_gains()
         self._paused = False
         self._last_scene_seq = -1
@@ -537,21 +536,17 @@ class App:
                 self.gain_task.value = "gaze"
             return
         k, zeta, w = self._gains[task]
-        self._suppress_gain_events = True
-        try:
-            for slider, (lo, hi) in zip((self.k_slider, self.zeta_slider, self.w_slider), gain_ranges(task)):
-                if lo > slider.max:  # keep min <= max in every message the browsers get
-                    slider.max, slider.min = hi, lo
-                else:
-                    slider.min, slider.max = lo, hi
-            fine = self.w_slider.max <= 10.0  # the posture's 0.1-10: tenths (viser rounds to precision)
-            self.w_slider.step, self.w_slider.precision = (0.1, 1) if fine else (1.0, 0)
-            self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w
-        finally:
-            self._suppress_gain_events = False
+        for slider, (lo, hi) in zip((self.k_slider, self.zeta_slider, self.w_slider), gain_ranges(task)):
+            if lo > slider.max:  # keep min <= max in every message the browsers get
+                slider.max, slider.min = hi, lo
+            else:
+                slider.min, slider.max = lo, hi
+        fine = self.w_slider.max <= 10.0  # the posture's 0.1-10: tenths (viser rounds to precision)
+        self.w_slider.step, self.w_slider.precision = (0.1, 1) if fine else (1.0, 0)
+        self.k_slider.value, self.zeta_slider.value, self.w_slider.value = k, zeta, w  # (_on_gain: no client)
 
     def _on_gain(self, event) -> None:
-        if self._suppress_gain_events or (event is not None and event.client is None):
+        if event is not None and event.client is None:
             return  # the server's own write (_show_gains, from any thread), not a user's
         if self._recording:  # the loop takes no gain while recording (its number box stays editable)
             self._show_gains()
