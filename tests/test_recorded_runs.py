@@ -253,12 +253,12 @@ def test_the_gaze_settling_criterion_says_when_a_run_is_too_short_to_show_it():
 def test_a_scenario_with_its_task_or_constraint_off_fails_and_says_so():
     """fov with the gaze off, self_collision with the hand off: nothing is servoed, the run
     fails (as gaze's and the hand scenario's do); a constraint switched off is named."""
-    from vsdemo.scenarios import SelfCollisionScenario, VisibilityScenario
+    from vsdemo.scenarios import SCENARIOS, SelfCollisionScenario
 
     base = {"fell": False, "qp_failures": 0, "sim_time_s": 8.0, "complete": True}
     fov = {**base, "scenario": "fov", "tasks": {"gaze": {"enabled": False}},
            "constraints": {"fov": {"enabled": True, "max_violation_px": 0.0, "features": ["target", "landmark"]}}}
-    assert VisibilityScenario.success_failures(fov) == [
+    assert SCENARIOS["fov"].success_failures(fov) == [
         "gaze: the task was off (gaze.enabled: false), its criteria cannot be met"]
     collision = {**base, "scenario": "self_collision", "tasks": {"hand": {"enabled": False}},
                  "constraints": {"self_collision": {"enabled": False, "max_violation_m": 0.0854}}}
@@ -302,16 +302,16 @@ def test_a_push_the_run_ends_before_is_not_judged_and_push_needs_one():
 
 
 def test_a_feature_one_pixel_past_its_bound_fails():
-    from vsdemo.scenarios import VisibilityScenario
+    from vsdemo.scenarios import SCENARIOS
 
     summary = {"scenario": "fov", "fell": False, "qp_failures": 0, "sim_time_s": 8.0, "complete": True,
                "tasks": {"gaze": {"enabled": True, "time_to_converge_s": [], "move_times_s": []}},
                "constraints": {"fov": {"enabled": True, "max_violation_px": 1.0, "features": ["target", "landmark"]}}}
-    assert VisibilityScenario.success_failures(summary) == ["fov: a feature went 1.0 px past its bound"]
+    assert SCENARIOS["fov"].success_failures(summary) == ["fov: a feature went 1.0 px past its bound"]
     summary["constraints"]["fov"]["max_violation_px"] = 0.0
-    assert VisibilityScenario.success_failures(summary) == []
+    assert SCENARIOS["fov"].success_failures(summary) == []
     summary["constraints"]["fov"]["features"] = ["target"]  # fov is for its landmark
-    assert VisibilityScenario.success_failures(summary) == [
+    assert SCENARIOS["fov"].success_failures(summary) == [
         "fov: the landmark was off (landmark.enabled: false), nothing for the field of view to keep in the image"]
 
 

@@ -370,9 +370,6 @@ class VisibilityScenario(GazeScenario):
         out, a landmark to keep in), as the self-collision scenario's: the run that leaves the
         constraint out shows what it does, and fails."""
         failures = cls.balance_failures(summary)
-        if summary["scenario"] == "fov" and "landmark" not in summary["constraints"].get("fov", {}).get("features", ()):
-            failures.append("fov: the landmark was off (landmark.enabled: false), nothing for the "
-                            "field of view to keep in the image")
         for name, c in summary["constraints"].items():
             if not (c["enabled"] or name == "occlusion" or "landmark" in c.get("features", ())):
                 continue  # the field of view off, and no landmark there to be kept in view
@@ -427,6 +424,18 @@ class VisibilityScenario(GazeScenario):
 def first_convergence_s(gaze: dict) -> float | None:
     """When the gaze first converged [s] (after the move it converged on), from its metrics."""
     return next((tc + m for tc, m in zip(gaze["time_to_converge_s"], gaze["move_times_s"]) if tc is not None), None)
+
+
+class FieldOfViewScenario(VisibilityScenario):
+    """fov: the visibility criteria, with the landmark the field of view is there to keep in view."""
+
+    @classmethod
+    def success_failures(cls, summary: dict) -> list[str]:
+        failures = super().success_failures(summary)
+        if "landmark" not in summary["constraints"].get("fov", {}).get("features", ()):
+            failures.append("fov: the landmark was off (landmark.enabled: false), nothing for the "
+                            "field of view to keep in the image")
+        return failures
 
 
 class HandScenario(Scenario):
@@ -567,7 +576,7 @@ SCENARIOS: dict[str, type[Scenario]] = {
     "push": PushScenario,
     "gaze": GazeScenario,
     "gaze_occlusion": VisibilityScenario,
-    "fov": VisibilityScenario,
+    "fov": FieldOfViewScenario,
     "hand_pbvs_model_error": HandScenario,
     "self_collision": SelfCollisionScenario,
 }
