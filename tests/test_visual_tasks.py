@@ -190,8 +190,6 @@ def test_a_lockstep_frame_is_brought_to_the_present_for_the_points_it_sees():
     """A frame taken k ticks ago (the lockstep pipeline's) sets the points it sees to their
     measurements, then predicts them on with the camera twists since; a point it misses keeps
     the prediction it had (already at this tick), instead of getting those twists twice."""
-    from types import SimpleNamespace
-
     from vsdemo.camera import PinholeCamera
     from vsdemo.perception import Perception
 
@@ -213,7 +211,7 @@ def test_a_lockstep_frame_is_brought_to_the_present_for_the_points_it_sees():
     for v_camera in twists:  # the ticks since the frame, this one included
         perception.between_frames(v_camera)
     lost_before = (lost.x, lost.y, lost.Z)
-    perception.process(SimpleNamespace(rgb=np.zeros((120, 160, 3), np.uint8), depth_m=None), 0.0,
+    perception.process(np.zeros((120, 160, 3), np.uint8), None, 0.0,
                        twists_since=twists)
     expected = PointEstimate(seen.x, seen.y, seen.Z_m)
     for v_camera in twists:

@@ -81,7 +81,7 @@ class RunVideos:
     def after_tick(self) -> None:
         loop = self.loop
         if self.camera is not None and loop.camera_frame_this_tick:
-            self.camera.write(camera_overlay(loop, loop.perception.last_image.rgb))
+            self.camera.write(camera_overlay(loop, loop.camera_image.rgb))
         t = loop.t - loop.dt
         if t >= self._external_frames / EXTERNAL_FPS - 1e-9:
             self._external_frames += 1

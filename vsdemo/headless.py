@@ -191,7 +191,7 @@ class RecordedRun:
             write_json_atomic(out / "summary.json", summary)
             if log:
                 scenario_class(cfg).plots(log, cfg, out)
-            if loop.perception is not None and loop.perception.last_image is not None:
+            if loop.camera_image is not None:
                 _save_camera_frame(loop, out / "camera_frame.png")
         return summary
 
@@ -264,7 +264,7 @@ def _save_camera_frame(loop: ClosedLoop, path: Path) -> None:
 
     from .filming import camera_overlay
 
-    Image.fromarray(camera_overlay(loop, loop.perception.last_image.rgb)).save(path)
+    Image.fromarray(camera_overlay(loop, loop.camera_image.rgb)).save(path)
 
 
 def read_summary(path: Path) -> dict:

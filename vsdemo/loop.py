@@ -21,6 +21,7 @@ from .constraints.image_bounds import FieldOfView, OcclusionAvoidance
 from .controller import Command, WholeBodyController
 from .marker import MarkerPoseEstimator
 from .perception import Perception, PointEstimate, frame_due
+from .render import CameraImage
 from .robot import Robot, load_robot
 from .sim import Simulation, SimState
 from .targets import Move, TargetScript
@@ -96,6 +97,9 @@ class ClosedLoop:
         self.wall_time_s = 0.0
         self.camera_frame_this_tick = False
         self.camera_image_age_s = math.nan  # age of the image processed this tick (the latency)
+        # The last frame processed, with the true pose and segmentation it was rendered with: for
+        # the metrics and the display; the perception gets its pixels and depth only.
+        self.camera_image: CameraImage | None = None
         self._build_vision()
         self.renderer = None
         if self.perception is not None and cfg.camera.pipeline == "lockstep":
@@ -257,7 +261,8 @@ class ClosedLoop:
         p = self.perception
         if self.renderer is None:
             image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
-            p.process(image, self.t, T_world_camera_model, T_world_hand_model)
+            p.process(image.rgb, image.depth_m, self.t, T_world_camera_model, T_world_hand_model)
+            self.camera_image = image
             self.camera_frame_this_tick, self.camera_image_age_s = True, 0.0
             return
         from .render_process import read_render_state
@@ -271,7 +276,9 @@ class ClosedLoop:
                                                   pin.SE3(T_world_hand_model) if T_world_hand_model is not None else None)
         if previous is not None:
             frame, t, T_cam, T_hand = previous
-            p.process(self.renderer.result(frame), t, T_cam, T_hand, twists_since=self._twists_since)
+            image = self.renderer.result(frame)
+            p.process(image.rgb, image.depth_m, t, T_cam, T_hand, twists_since=self._twists_since)
+            self.camera_image = image
             self.camera_frame_this_tick, self.camera_image_age_s = True, self.t - t
         self._twists_since = []  # the twists after the frame just submitted
 

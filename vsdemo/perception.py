@@ -23,7 +23,6 @@ import pinocchio as pin
 from .camera import PinholeCamera
 from .features import point_feature_rates
 from .marker import MarkerPose, MarkerPoseEstimator
-from .render import CameraImage
 from .vision import ColorBlobDetector, TargetMeasurement, to_hsv
 
 
@@ -149,7 +148,6 @@ class Perception:
         self.marker = marker
         self.link_pose = LinkPoseEstimate(hold)
         self.marker_lost_frames = 0
-        self.last_image: CameraImage | None = None
         self.last_marker_pose: MarkerPose | None = None
 
     @property
@@ -160,20 +158,22 @@ class Perception:
         """True at the first tick at or after each frame time k / rate_hz."""
         return frame_due(tick, self.dt, self.frames, self.rate_hz)
 
-    def process(self, image: CameraImage, t: float, T_world_camera_model: pin.SE3 | None = None,
+    def process(self, rgb: np.ndarray, depth_m: np.ndarray, t: float, T_world_camera_model: pin.SE3 | None = None,
                 T_world_link_model: pin.SE3 | None = None, twists_since: Sequence[np.ndarray] = ()) -> None:
         """A new frame, taken at time ``t``: detect every sphere and the marker (with seeded pixel
         noise). The points it sees are set to their measurements; the others keep their
         prediction, which :meth:`between_frames` has already brought to this tick.
 
+        Only the pixels and the depth image come in (an RGB-D camera's output): the rendered
+        frame's true pose and segmentation stay with the loop, for the metrics.
+
         ``twists_since``: the camera twists of the ticks after the frame's, up to this one (the
         lockstep pipeline's frame is one frame old): the points this frame sees are predicted on
         with them, to the present."""
         self.frames += 1
-        self.last_image = image
-        hsv = to_hsv(image.rgb)  # one conversion for every colour looked for
+        hsv = to_hsv(rgb)  # one conversion for every colour looked for
         for name, detector in self.detectors.items():
-            m = detector.detect(image.rgb, image.depth_m, hsv)
+            m = detector.detect(rgb, depth_m, hsv)
             if m.detected and self.noise_std_px > 0:
                 du, dv = self.rng.normal(0.0, self.noise_std_px, size=2)
                 m.u_px += du
@@ -189,7 +189,7 @@ class Perception:
             self.measurements[name] = m
         if self.marker is not None:
             noise = self.rng.normal(0.0, self.noise_std_px, size=(len(self.marker.detectors), 2))
-            pose = self.marker.estimate(image.rgb, noise_px=noise if self.noise_std_px > 0 else None, hsv=hsv)
+            pose = self.marker.estimate(rgb, noise_px=noise if self.noise_std_px > 0 else None, hsv=hsv)
             if not pose.detected:
                 self.marker_lost_frames += 1
             self.link_pose.correct(pose, T_world_camera_model, T_world_link_model)

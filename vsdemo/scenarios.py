@@ -295,7 +295,7 @@ class VisibilityScenario(GazeScenario):
             row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered())
             # Wall pixels in this frame (segmentation): the sliver between sampled edge points.
             row["truth.occlusion.wall_pixels"] = (
-                int(np.count_nonzero(loop.perception.last_image.segmentation == loop.wall_body))
+                int(np.count_nonzero(loop.camera_image.segmentation == loop.wall_body))
                 if loop.camera_frame_this_tick else 0
             )
         for name in ("fov", "occlusion"):
@@ -329,7 +329,7 @@ class VisibilityScenario(GazeScenario):
         loop = self.loop
         if not loop.cfg.target.enabled:
             return False
-        image = loop.perception.last_image
+        image = loop.camera_image
         P = points_in_camera(pin.SE3(image.T_world_camera), [loop.sim.target_position()])[0]
         if P[2] <= 0:
             return False

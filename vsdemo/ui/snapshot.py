@@ -71,6 +71,7 @@ class Snapshot:
     image_points: list = field(default_factory=list)  # other detected spheres (u, v, colour, label)
     bounds_px: dict | None = None               # field-of-view constraint rectangles, if any
     build: int = 0                              # counts scenario (re)builds
+    failed_builds: int = 0                      # counts builds that failed (the old loop runs on)
     scene_objects: list = field(default_factory=list)  # static bodies: ("box", centre, half, rgba) |
                                                 # ("sphere", centre, radius, rgba)
 
@@ -142,8 +143,8 @@ def fill_camera(loop, s: Snapshot) -> None:
     s.camera = loop.camera
     s.T_world_camera = loop.true_camera_placement().homogeneous
     per = loop.perception
-    if per.last_image is not None:
-        s.image, s.frame = per.last_image.rgb, per.frames
+    if loop.camera_image is not None:
+        s.image, s.frame = loop.camera_image.rgb, per.frames
     m = per.measurements.get("target")
     if m is not None and m.detected:
         s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)
