@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from types import SimpleNamespace
 
 import msgspec
 import numpy as np
@@ -223,3 +224,61 @@ def test_a_push_force_out_of_range_is_clamped_as_the_gains_are(app):
         app.push_force.value = typed
         app._sanitize_gui()
         assert app.push_force.value == shown, typed
+
+
+def test_a_scenario_that_fails_to_build_is_not_left_shown(app):
+    """A choice the runner cannot build leaves the old loop running: once a snapshot counts the
+    failure, the dropdown, the gain sliders and the gizmo show the running scenario again. Until
+    then (the choice on its way) the old scenario's snapshots do not undo the choice."""
+    app, _ = app
+    running = app._shown_scenario
+    running_gains = {"com": (21.0, 1.5, 900.0)}
+    target = np.array([1.1, -0.2, 0.9])
+    app._update_status(Snapshot(scenario=running, status="running"))
+    app.scenario.value = "stand"
+    app._on_scenario(SimpleNamespace(client=object()))  # a user's choice
+    assert app._shown_scenario == "stand" and ("scenario", "stand") in app.commands.take()[1]
+    stale = Snapshot(scenario=running, status="running", gains=running_gains, target_m=target)
+    app._update_status(stale)
+    assert app.scenario.value == "stand"  # not refused yet: on its way
+    app._update_status(Snapshot(scenario=running, status="running", gains=running_gains, target_m=target,
+                                failed_builds=stale.failed_builds + 1))
+    assert app.scenario.value == running and app._shown_scenario == running
+    app.gain_task.value = "com"
+    app._show_gains()
+    assert (app.k_slider.value, app.zeta_slider.value, app.w_slider.value) == running_gains["com"]
+    assert np.allclose(app.gizmo.position, target) and app.gizmo.visible
+
+
+def test_a_drag_past_the_target_box_leaves_the_gizmo_on_the_target_in_every_tab(app, monkeypatch):
+    """A tab drags the gizmo out of TARGET_BOX_M: the target stops at the box, and at the drag's
+    end the last position viser sends for the gizmo goes to every tab, the dragging one included,
+    and is the clamped one (once the dragging tab kept the gizmo where the drag left it: viser's
+    echo of the pose, which excludes that tab, superseded the clamped position)."""
+    from vsdemo.ui.commands import TARGET_BOX_M
+
+    app, port = app
+    scene = app.server.scene
+    sent = []
+    queue = scene._queue_scene_message
+
+    def spy(message):
+        if isinstance(message, _messages.SetPositionMessage) and message.name == app.gizmo._impl.name:
+            sent.append((tuple(message.position), message.excluded_self_client))
+        queue(message)
+
+    monkeypatch.setattr(scene, "_queue_scene_message", spy)
+    name = app.gizmo._impl.name
+    far = (TARGET_BOX_M[0][1] + 1.0, 0.0, 0.9)
+    clamped = (TARGET_BOX_M[0][1], 0.0, 0.9)
+    app.commands.take()
+    with client_while_a_stale_stream_runs(app, port, lambda: None) as ws:
+        for message in (_messages.TransformControlsDragStartMessage(name),
+                        _messages.TransformControlsUpdateMessage(name, (1.0, 0.0, 0.0, 0.0), far),
+                        _messages.TransformControlsDragEndMessage(name)):
+            ws.send(_encode(message))
+        wait_for(lambda: not app._dragging and sent and sent[-1][1] is None, 10, "the drag's end", interval_s=0.01)
+    assert any(excluded is not None for _, excluded in sent)  # viser's echo to the other tabs ran
+    position, excluded = sent[-1]
+    assert excluded is None and np.allclose(position, clamped)
+    assert np.allclose(app.commands.take()[0]["target"], clamped)

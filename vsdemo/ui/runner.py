@@ -139,6 +139,7 @@ class RealTimeRunner:
         self.seq = 0
         self.settings: dict[Any, Any] = {}  # toggles and gains: folded into every build
         self.build_count = 0
+        self.failed_builds = 0  # builds refused: a tab shows its choice until told it failed
         self.scene_objects: list = []
         self.recording: SessionRecording | None = None
         self.recorded = ""  # the last finished recording's folder
@@ -192,6 +193,7 @@ class RealTimeRunner:
             failed = f"could not build scenario {scenario_cfg.scenario!r}: {exc}"
             self.notice = f"{stopped}; {failed}" if stopped else failed  # where a recording went, too
             traceback.print_exc()
+            self.failed_builds += 1
             if self.loop is None:
                 self.error = self.notice
             return False
@@ -393,7 +395,7 @@ class RealTimeRunner:
         s.t = loop.t
         state = loop.last_state if loop.last_state is not None else loop.sim.read_state()
         s.q = state.q.copy()
-        s.build, s.scene_objects = self.build_count, self.scene_objects
+        s.build, s.failed_builds, s.scene_objects = self.build_count, self.failed_builds, self.scene_objects
         if self.recording is not None:
             s.recording, s.recording_s = str(self.recording.out_dir), loop.t
             s.pushes_left = int(self.recording.can_push)

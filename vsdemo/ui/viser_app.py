@@ -257,6 +257,7 @@ class App:
         self._last_image_t = 0.0
         self._shown_scenario = self._loop_scenario = cfg.scenario  # chosen here / run by the loop
         self._shown_build = -1
+        self._failed_builds = 0  # the runner's count of refused builds, as last seen
         self._object_handles: list = []
         self._stop = threading.Event()
         self.scene_update_s: deque[float] = deque(maxlen=300)
@@ -312,6 +313,7 @@ class App:
             visible=cfg.target.enabled, depth_test=False, line_width=3.0,
         )
         self._dragging = False
+        self._gizmo_clamped = False  # a drag went outside TARGET_BOX_M (sent back at its end)
         self.gizmo.on_update(_on_event_loop(self._on_gizmo))
         # The PBVS hand goal frame d: its own gizmo, with rotations (a pose goal).
         self.hand_gizmo = scene.add_transform_controls(
@@ -436,7 +438,20 @@ class App:
             return
         if not np.allclose(p, self.gizmo.position):
             self.gizmo.position = tuple(p)
+            self._gizmo_clamped = True
+        if phase == "end" and self._gizmo_clamped:
+            self._gizmo_clamped = False
+            self._resend_gizmo_position()
         self.commands.set("target", tuple(p))
+
+    def _resend_gizmo_position(self) -> None:
+        """The clamped position to every tab, the dragging one included. During a drag viser
+        echoes the pose to the other tabs after this callback, a message that excludes the dragging
+        tab and supersedes the clamped one; and it sends nothing for a position it already holds.
+        Nudged and put back, the gizmo lands where the target is in every tab."""
+        p = np.array(self.gizmo.position)
+        self.gizmo.position = tuple(p + 1e-3)
+        self.gizmo.position = tuple(p)
 
     def _on_hand_gizmo(self, event) -> None:
         self._dragging_hand = getattr(event, "phase", "update") != "end"
@@ -506,9 +521,10 @@ class App:
         if name not in available_scenarios() or name == self._shown_scenario:
             return
         try:
-            cfg = self.cfg if name == self.cfg.scenario else load_run_config(name)
+            cfg = self._scenario_config(name)
         except ConfigError as exc:
             self.alert.content = f"**error:** {exc}"
+            self.scenario.value = self._shown_scenario  # the one still running
             return
         self._shown_scenario = name
         self.commands.event("scenario", name)
@@ -738,6 +754,26 @@ class App:
             self._loop_scenario = self._shown_scenario = s.scenario
             if self.scenario.value != s.scenario:
                 self.scenario.value = s.scenario
+        if s.failed_builds != self._failed_builds and s.status != "building":
+            self._failed_builds = s.failed_builds
+            if s.scenario and s.scenario != self._shown_scenario:  # the choice did not build: the
+                self._show_running_scenario(s)                     # old one runs on, shown again
+
+    def _show_running_scenario(self, s: Snapshot) -> None:
+        """The dropdown, the gains and the target gizmo as the running loop has them (after a
+        scenario choice that failed to build had shown its own)."""
+        self._shown_scenario = s.scenario
+        self.scenario.value = s.scenario
+        self._gains = dict(s.gains)
+        self._show_gains()
+        self.gizmo.visible = s.target_m is not None
+        if s.target_m is not None:
+            self.gizmo.position = tuple(s.target_m)
+        self.target_sphere.radius = self._scenario_config(s.scenario).target.radius_m
+
+    def _scenario_config(self, name: str) -> RunConfig:
+        """The config a scenario choice builds from (the app's own for its first scenario)."""
+        return self.cfg if name == self.cfg.scenario else load_run_config(name)
 
     def _sanitize_gui(self) -> None:
         """Put back valid values where a client wrote garbage into a GUI element.
