@@ -114,3 +114,31 @@ def test_open_loop_reach_with_the_wrong_model_misses():
     s = run_scenario("hand_pbvs_model_error", "position", 3.0, "hand.pose_source=model")
     assert not s["fell"]
     assert s["tasks"]["hand"]["final_error"]["position_m"] > 0.05
+
+
+def test_frames_that_miss_the_marker_briefly_do_not_fade_the_hand_task():
+    """Frames without the marker for less than HAND_HOLD_LOST_S: the hand's pose is predicted
+    on from its last measurement and the PBVS task stays on at full weight (fading it out and in
+    at each missed frame made the hand oscillate on a goal out of reach); lost for longer, the
+    task fades out."""
+    from vsdemo.config import load_run_config
+    from vsdemo.loop import HAND_HOLD_LOST_S, ClosedLoop
+    from vsdemo.marker import MarkerPose
+
+    loop = ClosedLoop(load_run_config("hand_pbvs_model_error", assignments=["duration_s=2.0"]))
+    try:
+        while loop.t < 0.5:
+            loop.step()
+        assert loop.hand.visible and loop.hand.fade == 1.0
+        last_seen = loop.perception.link_pose.t_measured
+        loop.perception.marker.estimate = lambda *a, **k: MarkerPose(False)  # every frame misses it
+        while loop.t < last_seen + HAND_HOLD_LOST_S - loop.dt:
+            loop.step()
+            assert loop.hand.visible and loop.hand.fade == 1.0, loop.t
+        assert loop.perception.marker_lost_frames >= 3
+        while loop.t < last_seen + HAND_HOLD_LOST_S + loop.cfg.hand.fade_s + 0.05:
+            loop.step()
+        assert not loop.hand.visible and loop.hand.fade == 0.0
+        assert not loop.monitor.fall.fell
+    finally:
+        loop.close()

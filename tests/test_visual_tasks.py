@@ -295,3 +295,56 @@ def test_marker_pose_from_image_matches_truth(robot):
         assert not est.estimate(image.rgb).detected
     finally:
         loop.close()
+
+
+def test_marker_pose_with_one_dot_hidden_comes_from_the_prediction(robot):
+    """A dot covered (painted over in the image): with a predicted pose 1 cm and 0.05 rad off,
+    the three other dots give the pose within 5 mm and 0.03 rad of the truth, flagged
+    ``three_dots``; without a prediction, or with two dots covered, no pose."""
+    from vsdemo.config import load_run_config
+    from vsdemo.loop import ClosedLoop
+    from vsdemo.marker import MarkerPoseEstimator
+
+    loop = ClosedLoop(load_run_config("hand_pbvs_model_error"), robot)
+    try:
+        est = MarkerPoseEstimator(loop.camera, robot.cfg.markers["right_hand"])
+        T_wc = loop.true_camera_placement()
+        rgb = loop.sim.render(loop.camera, T_wc).rgb
+        truth = T_wc.actInv(loop.true_hand_placement())
+        dots = est.estimate(rgb).dots_px
+    finally:
+        loop.close()
+    background = rgb[2, 2].copy()
+    v, u = np.mgrid[:rgb.shape[0], :rgb.shape[1]]
+
+    def covered(*which):
+        out = rgb.copy()
+        for i in which:
+            out[np.hypot(u - dots[i, 0], v - dots[i, 1]) < 9.0] = background
+        return out
+
+    predicted = truth * pin.SE3(pin.exp3(np.array([0.05, 0.0, 0.0])), np.array([0.01, 0.0, 0.0]))
+    for hidden in range(len(dots)):
+        pose = est.estimate(covered(hidden), T_camera_link_predicted=predicted)
+        assert pose.detected and pose.three_dots, hidden
+        err = truth.actInv(pose.T_camera_link)
+        assert np.linalg.norm(err.translation) < 0.005 and np.linalg.norm(pin.log3(err.rotation)) < 0.03, hidden
+        assert not est.estimate(covered(hidden)).detected
+    assert not est.estimate(covered(0, 1), T_camera_link_predicted=predicted).detected
+
+
+def test_a_three_dot_pose_against_the_prediction_is_never_taken():
+    """Four-dot poses far from the prediction are taken after ``reacquire_after`` frames (the
+    prediction is then the wrong one); three-dot poses, checked by the prediction only, never."""
+    from vsdemo.marker import MarkerPose
+    from vsdemo.perception import LinkPoseEstimate
+
+    identity = pin.SE3.Identity()
+    far = pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0]))
+    for three_dots, taken in ((True, False), (False, True)):
+        estimate = LinkPoseEstimate("predict", reacquire_after=3)
+        estimate.correct(MarkerPose(True, identity), identity, identity, 0.0)
+        for k in range(1, 6):
+            estimate.correct(MarkerPose(True, far, three_dots=three_dots), identity, identity, 0.1 * k)
+        assert bool(estimate.T_world_link.translation[0] == 0.2) is taken
+        assert estimate.recent(0.5, 0.15) is taken and estimate.recent(0.1, 0.15)

@@ -4,8 +4,14 @@ Each dot is a small sphere of a distinct colour at a known position in the marke
 frame (robot config ``markers``), so correspondences come from colour. The dot centres are
 detected with :class:`vsdemo.vision.ColorBlobDetector` (sphere-centre projection, not the raw
 blob centroid), then ``cv2.solvePnP`` (SQPnP, refined by Levenberg-Marquardt) gives the link's
-pose in the camera frame. A dot that is not found, or a reprojection error above the limit,
-means no measurement (the caller flags the pose lost).
+pose in the camera frame. A reprojection error above the limit means no measurement (the
+caller flags the pose lost).
+
+One dot hidden (the wrist turned so that it covers it, common on an arm stretched toward a goal
+out of reach): with a predicted pose, the three others still give one. Three points have up to
+four exact poses (``cv2.solveP3P``); the one nearest the prediction is taken, flagged
+``three_dots``: it fits its points exactly, so the prediction is its only check (the caller's
+gate). Without a prediction, or with two dots or more missing, no measurement.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ class MarkerPose:
     T_camera_link: pin.SE3 | None = None
     reprojection_error_px: float = float("nan")
     dots_px: np.ndarray | None = None  # (n, 2) detected dot centres, NaN where missing
+    three_dots: bool = False  # from three dots (one hidden), the P3P solution nearest the prediction
 
 
 class MarkerPoseEstimator:
@@ -42,9 +49,11 @@ class MarkerPoseEstimator:
         self._no_distortion = np.zeros(5)
 
     def estimate(self, rgb: np.ndarray, depth_m: np.ndarray | None = None,
-                 noise_px: np.ndarray | None = None, hsv: np.ndarray | None = None) -> MarkerPose:
+                 noise_px: np.ndarray | None = None, hsv: np.ndarray | None = None,
+                 T_camera_link_predicted: pin.SE3 | None = None) -> MarkerPose:
         """Detect every dot, then solve PnP. ``noise_px`` (n, 2) is added to the dot centres;
-        ``hsv``: ``to_hsv(rgb)`` if the caller has it (one conversion for every dot's colour)."""
+        ``hsv``: ``to_hsv(rgb)`` if the caller has it (one conversion for every dot's colour);
+        ``T_camera_link_predicted``: where the link is expected, to measure it with one dot hidden."""
         dots = np.full((len(self.detectors), 2), np.nan)
         hsv = to_hsv(rgb) if hsv is None else hsv
         for i, detector in enumerate(self.detectors):
@@ -53,7 +62,10 @@ class MarkerPoseEstimator:
                 dots[i] = (m.u_px, m.v_px)
         if noise_px is not None:
             dots = dots + noise_px
-        if not np.all(np.isfinite(dots)):
+        found = np.all(np.isfinite(dots), axis=1)
+        if found.sum() == len(dots) - 1 and len(dots) >= 4 and T_camera_link_predicted is not None:
+            return self._three_dots(dots, found, T_camera_link_predicted)
+        if not found.all():
             return MarkerPose(False, dots_px=dots)
         ok, rvec, tvec = cv2.solvePnP(
             self.points_link, dots, self._K, self._no_distortion, flags=cv2.SOLVEPNP_SQPNP
@@ -67,3 +79,21 @@ class MarkerPoseEstimator:
             return MarkerPose(False, reprojection_error_px=error, dots_px=dots)
         T = pin.SE3(cv2.Rodrigues(rvec)[0], tvec[:, 0].copy())
         return MarkerPose(True, T, error, dots)
+
+    def _three_dots(self, dots: np.ndarray, found: np.ndarray, predicted: pin.SE3) -> MarkerPose:
+        """The P3P pose of the three dots found nearest ``predicted`` (translation [m] plus
+        rotation angle [rad], the units of the caller's gate)."""
+        n, rvecs, tvecs = cv2.solveP3P(self.points_link[found], dots[found], self._K, self._no_distortion,
+                                       flags=cv2.SOLVEPNP_P3P)
+        best, best_distance = None, np.inf
+        for rvec, tvec in zip(rvecs[:n], tvecs[:n]):
+            if tvec[2, 0] <= 0:
+                continue
+            T = pin.SE3(cv2.Rodrigues(rvec)[0], tvec[:, 0].copy())
+            delta = predicted.actInv(T)
+            distance = np.linalg.norm(delta.translation) + np.linalg.norm(pin.log3(delta.rotation))
+            if distance < best_distance:
+                best, best_distance = T, distance
+        if best is None:
+            return MarkerPose(False, dots_px=dots)
+        return MarkerPose(True, best, 0.0, dots, three_dots=True)

@@ -84,25 +84,30 @@ class LinkPoseEstimate:
     Outliers: a 4-point PnP occasionally returns a pose far from the prediction (a dot partly
     hidden by the hand biases its centre); a measurement more than ``gate_m`` / ``gate_rad``
     from the prediction is rejected, unless ``reacquire_after`` frames in a row disagree (then
-    the prediction, not the camera, is taken to be wrong).
+    the prediction, not the camera, is taken to be wrong). A pose from three dots (one hidden)
+    has the prediction as its only check: outside the gate it is always rejected.
     """
 
     def __init__(self, hold: str, gate_m: float = 0.03, gate_rad: float = 0.15, reacquire_after: int = 3):
         self.hold = hold
         self.gate_m, self.gate_rad, self.reacquire_after = gate_m, gate_rad, reacquire_after
-        self.visible = False
+        self.visible = False       # seen (and accepted) in the last frame
+        self.t_measured = -math.inf  # time of the last accepted measurement [s]
         self.rejected = 0          # outliers rejected so far
         self._disagreeing = 0      # consecutive rejections
         self.T_world_link: pin.SE3 | None = None
         self._T_world_link_model_at_frame: pin.SE3 | None = None
 
-    def correct(self, pose: MarkerPose, T_world_camera_model: pin.SE3, T_world_link_model: pin.SE3) -> None:
+    def correct(self, pose: MarkerPose, T_world_camera_model: pin.SE3, T_world_link_model: pin.SE3,
+                t: float) -> None:
+        """A frame taken at time ``t``: its marker pose, accepted unless an outlier."""
         self.visible = pose.detected
         if not pose.detected:
             return
         measured = T_world_camera_model * pose.T_camera_link
         predicted = self.current(T_world_link_model)
-        if predicted is not None and self._disagreeing < self.reacquire_after:
+        # (a three-dot pose is checked by the prediction only: never taken against it)
+        if predicted is not None and (self._disagreeing < self.reacquire_after or pose.three_dots):
             delta = predicted.actInv(measured)
             if np.linalg.norm(delta.translation) > self.gate_m or np.linalg.norm(pin.log3(delta.rotation)) > self.gate_rad:
                 self._disagreeing += 1
@@ -110,9 +115,13 @@ class LinkPoseEstimate:
                 self.visible = False
                 return
         self._disagreeing = 0
-        self.T_world_link = measured
+        self.T_world_link, self.t_measured = measured, t
         # A COPY: the model's placement is a view of pinocchio's data, updated in place each tick.
         self._T_world_link_model_at_frame = pin.SE3(T_world_link_model)
+
+    def recent(self, t: float, horizon_s: float) -> bool:
+        """Measured within ``horizon_s`` before ``t`` (the pose :meth:`current` predicts on)."""
+        return t - self.t_measured <= horizon_s
 
     def current(self, T_world_link_model: pin.SE3) -> pin.SE3 | None:
         if self.T_world_link is None:
@@ -189,10 +198,13 @@ class Perception:
             self.measurements[name] = m
         if self.marker is not None:
             noise = self.rng.normal(0.0, self.noise_std_px, size=(len(self.marker.detectors), 2))
-            pose = self.marker.estimate(rgb, noise_px=noise if self.noise_std_px > 0 else None, hsv=hsv)
+            predicted = self.link_pose.current(T_world_link_model) if T_world_link_model is not None else None
+            pose = self.marker.estimate(rgb, noise_px=noise if self.noise_std_px > 0 else None, hsv=hsv,
+                                        T_camera_link_predicted=(T_world_camera_model.actInv(predicted)
+                                                                 if predicted is not None else None))
             if not pose.detected:
                 self.marker_lost_frames += 1
-            self.link_pose.correct(pose, T_world_camera_model, T_world_link_model)
+            self.link_pose.correct(pose, T_world_camera_model, T_world_link_model, t)
             self.last_marker_pose = pose
 
     def between_frames(self, v_camera: np.ndarray) -> None:

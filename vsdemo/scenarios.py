@@ -459,7 +459,7 @@ class HandScenario(Scenario):
             "truth.hand.error": np.concatenate([T_d_p.translation, theta_u(T_d_p.rotation)]),
             "tasks.hand.error": hand.error(),
             "tasks.hand.weight": hand.weight * hand.fade,
-            "features.hand_marker.visible": bool(hand.visible),
+            "features.hand_marker.visible": bool(loop.perception.link_pose.visible if loop.perception else hand.visible),
         }
 
     @classmethod
