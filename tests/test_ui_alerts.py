@@ -92,5 +92,19 @@ def test_a_notice_leaves_the_alert_after_a_while(monkeypatch):
         clock[0] += NOTICE_S
         app._update_alert(running(rtf=1.0, notice="recorded runs/y", notice_count=1))  # the same text again
         assert "recorded runs/y" in app.alert.content
+        # Hidden behind a more urgent alert, a notice's time does not run: it is still shown after.
+        hidden = dict(rtf=1.0, notice="rebuilt the scenario", notice_count=2)
+        app._update_alert(running(**hidden, gaze_state="not converging"))
+        clock[0] += 2 * NOTICE_S
+        app._update_alert(running(**hidden, gaze_state="not converging"))
+        assert "not converging" in app.alert.content
+        app._update_alert(running(**hidden))
+        assert "rebuilt the scenario" in app.alert.content
+        clock[0] += NOTICE_S - 1.0
+        app._update_alert(running(**hidden))
+        assert "rebuilt the scenario" in app.alert.content
+        clock[0] += 2.0
+        app._update_alert(running(**hidden))
+        assert app.alert.content == ""
     finally:
         server.stop()

@@ -84,7 +84,7 @@ def _on_event_loop(callback):
 
 def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) -> str:
     """The alert above the panels: the most urgent of fall, error, task trouble, notice (the
-    answer to something the user did, for NOTICE_S after it is first shown: ``notice_for_s``),
+    answer to something the user did, for NOTICE_S of display: ``notice_for_s`` it has been shown),
     slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S), pause; a recording's
     banner."""
     if s.status == "error":
@@ -371,7 +371,10 @@ class App:
                          "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
         self.alert = gui.add_markdown("")
         self._slow_since: float | None = None  # wall time the loop fell below SLOW_RTF (None: it is not)
-        self._notice_since: tuple[tuple, float] = (("", 0), 0.0)  # the notice (text, count) shown, since when
+        self._notice: tuple[str, int] = ("", 0)  # the snapshot's notice (text, count)...
+        self._notice_shown_s = 0.0  # ...and how long it has been on screen [s]
+        self._notice_on_screen = False
+        self._alert_t = 0.0  # when the alert was last updated (perf_counter)
         gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
         with gui.add_folder("Run"):
             scenarios = available_scenarios()
@@ -801,10 +804,14 @@ class App:
             self._slow_since = self._slow_since if self._slow_since is not None else now
         else:
             self._slow_since = None
-        if (s.notice, s.notice_count) != self._notice_since[0]:
-            self._notice_since = ((s.notice, s.notice_count), now)
-        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since,
-                          now - self._notice_since[1])
+        notice = (s.notice, s.notice_count)
+        if notice != self._notice:
+            self._notice, self._notice_shown_s = notice, 0.0
+        elif self._notice_on_screen:  # NOTICE_S counts the time it is shown, not hidden by alerts
+            self._notice_shown_s += now - self._alert_t
+        self._alert_t = now
+        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since, self._notice_shown_s)
+        self._notice_on_screen = bool(s.notice) and text.endswith(f"⚠️ {s.notice}")
         if self.alert.content != text:
             self.alert.content = text
 
