@@ -41,14 +41,15 @@ controller:
     force_regularization_weight: 1.0e-7  # pulls forces toward an even share of the weight; tiny, or
                                      # it trades posture for evenness (eq. 33: lowest priority)
   joint_limits:
-    interactive_fraction: 0.1        # damper starts this fraction of the range from a limit
-    safety_fraction: 0.01            # ... and stops the joint this fraction from it
+    interactive_fraction: 0.1        # d_i, this fraction of the range from a limit (the damper
+                                     # acts from 2 d_i − d_s: constraints.base.damper_reach)...
+    safety_fraction: 0.01            # ... and stops the joint this fraction from it (d_s)
     damper_gain_rad_s: 0.5           # ξ: velocity allowed toward the limit at the interactive distance
     enabled_torque_limits: true      # |M q̈ + h − Jcᵀf| ≤ τ_max on every joint
   self_collision:                     # velocity dampers on distances of robot config pairs
     enabled: true                    # hard rows (no slack): the arm stops, the torso may move
     safety_distance_m: 0.02          # d_s
-    interactive_distance_m: 0.06     # d_i
+    interactive_distance_m: 0.06     # d_i (the rows act from 2 d_i − d_s = 0.10 m)
     damper_gain_m_s: 0.2             # ξ: approach speed allowed at d_i
   acceleration_regularization: 1.0e-4  # w/2 ‖q̈‖²: strict convexity
   fallback_damping: 10.0             # failed solve: q̈ = −this · q̇ on the joints [1/s]
@@ -118,9 +119,10 @@ initial_posture: []        # [{joint, angle_rad}]: replaces half-sitting angles 
 
 # Visibility inequalities (Sec. III, eq. 25-31): bounds are the image border; margins in pixels.
 # ξ, ξ_off are displacements per control step in normalized image units: a feature may keep
-# approaching at up to (ξ − ξ_off)/Δt when it enters the interactive zone; it must enter slower than that,
-# or the hard row asks the whole deceleration in one step (activation jumps). ξ_off = 1e-4 makes
-# it recede at 0.02/s at e_s.
+# approaching at up to (ξ − ξ_off)/Δt at the interactive margin. The rows act from one ramp
+# (δ_i − δ_s) farther out, where (2ξ − ξ_off)/Δt is allowed: a feature arriving faster than that
+# has the rest of its deceleration asked in one step (activation jumps). ξ_off = 1e-4 makes it
+# recede at 0.02/s at e_s.
 fov:                       # eq. 23: keep the tracked features (target, landmark) in the image
   enabled: false
   safety_px: 8.0           # δ_s

@@ -15,19 +15,21 @@ CAMERA = PinholeCamera.from_horizontal_fov(320, 240, 1.0, 0.05, 10.0)
 
 
 def test_activation_walk_free_interactive_past_safety():
-    """ē = 1, δ_s = 0.1, δ_i = 0.3: e_s = 0.9, e_i = 0.7. The allowed step shrinks from ξ − ξ_off
-    at e_i to −ξ_off at e_s and keeps decreasing (pushing back) past e_s, still active, down to
-    a recede of ξ + ξ_off per step one band (δ_i − δ_s) past e_s, and no more deeper."""
+    """ē = 1, δ_s = 0.1, δ_i = 0.3: e_s = 0.9, e_i = 0.7; the row acts from one ramp (δ_i − δ_s)
+    before e_i, e = 0.5, where it allows a step of 2ξ − ξ_off (DAMPER_REACH). The allowed step
+    shrinks to ξ − ξ_off at e_i, −ξ_off at e_s, and keeps decreasing (pushing back) past e_s,
+    still active, down to a recede of ξ + ξ_off per step one ramp past e_s, and no more deeper."""
     xi, xi_off = 0.01, 0.001
-    e = [0.0, 0.69, 0.7001, 0.8, 0.9, 0.95, 1.0, 1.1, 1.2, 5.0]
+    e = [0.0, 0.49, 0.5001, 0.7, 0.8, 0.9, 0.95, 1.0, 1.1, 1.2, 5.0]
     rhs = [avoidance_rhs(e_k, 1.0, 0.1, 0.3, xi, xi_off) for e_k in e]
-    assert [r is not None for r in rhs] == [False, False] + [True] * 8
-    np.testing.assert_allclose(rhs[2], xi * (0.7001 - 0.9) / (0.7 - 0.9) - xi_off)
-    np.testing.assert_allclose(rhs[3], 0.5 * xi - xi_off)        # halfway: half the step
-    np.testing.assert_allclose(rhs[4], -xi_off)                  # at the safety bound: recede
-    assert rhs[5] < rhs[4] and rhs[6] < rhs[5] and rhs[7] < rhs[6]  # past it: pushed back harder
-    np.testing.assert_allclose(rhs[6], -0.5 * xi - xi_off)
-    np.testing.assert_allclose(rhs[7:], -xi - xi_off)            # at most ξ + ξ_off, however deep
+    assert [r is not None for r in rhs] == [False, False] + [True] * 9
+    np.testing.assert_allclose(rhs[2], xi * (0.5001 - 0.9) / (0.7 - 0.9) - xi_off)  # ~2ξ − ξ_off
+    np.testing.assert_allclose(rhs[3], xi - xi_off)              # at the interactive bound
+    np.testing.assert_allclose(rhs[4], 0.5 * xi - xi_off)        # halfway: half the step
+    np.testing.assert_allclose(rhs[5], -xi_off)                  # at the safety bound: recede
+    assert rhs[6] < rhs[5] and rhs[7] < rhs[6] and rhs[8] < rhs[7]  # past it: pushed back harder
+    np.testing.assert_allclose(rhs[7], -0.5 * xi - xi_off)
+    np.testing.assert_allclose(rhs[8:], -xi - xi_off)            # at most ξ + ξ_off, however deep
 
 
 def test_nan_or_infinite_feature_is_inactive():

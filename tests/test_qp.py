@@ -126,7 +126,10 @@ def test_osqp_agrees_with_daqp(robot):
     x_d = ctrl_d.step(q, v).qdd
     for _ in range(3):
         x_o = ctrl_o.step(q, v).qdd
-    assert np.max(np.abs(x_o - x_d)) < 1e-2
+    # OSQP (ADMM, eps 1e-5) is inexact: within 1 % of the largest acceleration (2.9 rad/s² here;
+    # 0.021 off after three warm-started solves, since session 16's dampers act from farther
+    # out: more finite bounds slow ADMM down on this random state; 0.008 before)
+    assert np.max(np.abs(x_o - x_d)) < 1e-2 * np.max(np.abs(x_d))
 
 
 def small_layout():

@@ -34,6 +34,7 @@ H1, TOL1 = 1e-6, 1e-6
 H2, TOL2_REL = 1e-4, 1e-4
 MIN_DISTANCE = 0.005
 DT, D_S, D_I, XI = 0.005, 0.02, 0.06, 0.2
+D_REACH = D_S + 2 * (D_I - D_S)  # the rows act below it (constraints.base.damper_reach)
 HAND_CHEST = ("R_WRIST_Y_S", "WAIST_R_S")
 RIGHT_ARM = ["R_SHOULDER_P", "R_SHOULDER_R", "R_SHOULDER_Y", "R_ELBOW_P", "R_ELBOW_Y", "R_WRIST_R", "R_WRIST_Y"]
 
@@ -266,7 +267,7 @@ def hand_chest_configs(robot, sc, state):
     k = sc.pairs.index(HAND_CHEST)
     q = robot.neutral_half_sitting()
     out = {}
-    for target in (0.10, 0.04, 0.01, -0.005, -0.03):  # free, interactive, past d_s, penetrations
+    for target in (0.12, 0.08, 0.04, 0.01, -0.005, -0.03):  # free, before d_i, interactive, past d_s, penetrations
         q = drive_to_distance(robot, sc, state, q, k, target)
         out[target] = q.copy()
     return k, out
@@ -289,10 +290,10 @@ def test_activation_free_interactive_past_safety(robot, sc, state, hand_chest_co
             assert np.all(rows.upper >= INF) and not rows.equality
             d = sc.distances_m[k]
             assert abs(d - target) < 1e-6
-            # inactive rows: zero, lower bound −INF; active rows: d < d_i
-            assert np.array_equal(sc.active, sc.distances_m < D_I)
+            # inactive rows: zero, lower bound −INF; active rows: d < d_s + 2 (d_i − d_s)
+            assert np.array_equal(sc.active, sc.distances_m < D_REACH)
             assert np.all(rows.lower[~sc.active] <= -INF) and not np.any(rows.A[~sc.active])
-            if target > D_I:
+            if target > D_REACH:
                 assert not sc.active[k]
                 continue
             assert sc.active[k]

@@ -4,23 +4,27 @@ For an image point component e (x or y, normalized, eq. 16) with an upper bound 
 one-step second-order preview (eq. 25) e_{k+1} = e_k + ė Δt + ½ ë Δt², with ė = L Jp q̇ and
 ë = L Jp q̈ + L J̇p q̇ + L̇ Jp q̇ (eq. 8), is limited by the avoidance function of eq. 30:
 
-    ė Δt + ½ ë Δt² ≤ ξ (e_k − e_s)/(e_i − e_s) − ξ_off        while e_k > e_i
+    ė Δt + ½ ë Δt² ≤ ξ (e_k − e_s)/(e_i − e_s) − ξ_off        while e_k > e_s − 2 (e_s − e_i)
 
 with e_s = ē − δ_s (safety bound), e_i = ē − δ_i (interactive bound), δ_i > δ_s, which gives the
 row of eq. 31:
 
     A = ½ Δt² L Jp,   b = ξ (e_k − e_s)/(e_i − e_s) − ξ_off − L Jp q̇ Δt − ½ Δt² (L J̇p q̇ + L̇ Jp q̇)
 
+The paper's rows act while e_k > e_i; here from one ramp (e_s − e_i) before e_i, where the line
+allows up to 2ξ (``constraints.base.DAMPER_REACH``): a feature approaching faster than ξ per
+step is braked along the line from where its speed meets it, not in one step at e_i (that asked
+the neck 231 rad/s² in gaze_occlusion).
 At e_k = e_i the feature may still approach by ξ − ξ_off per step; at e_s it must recede by ξ_off;
 PAST e_s the right-hand side is negative and keeps pushing it back: the row stays active
-exactly when it matters most, as the paper's condition e_k > e_i implies (dropping the row
+exactly when it matters most, as the paper's condition implies (dropping the row
 past e_s would free the feature where it is already too far). The ratio is clipped at −1, as
 the self-collision dampers' is: a point found deep past e_s (the constraint switched on with
 the wall in view) is asked to recede by at most ξ + ξ_off per step, not by a step that grows
 with its depth (150 px past the occlusion bound asked 4.3 /s in one step). A lower bound is an
 upper bound with both sides negated. ξ and ξ_off are displacements per control step in
-normalized image units. Rows keep a fixed count; inactive rows (feature outside the interactive
-zone, lost, or behind the camera: Z ≤ 0) get an infinite bound. Bounds are given in pixels and
+normalized image units. Rows keep a fixed count; inactive rows (feature farther from the bound,
+lost, or behind the camera: Z ≤ 0) get an infinite bound. Bounds are given in pixels and
 converted with the intrinsics (eq. 28). Every row has a slack (eq. 15): with ``hard`` (the
 default) it is held at 0 and released only for a tick whose QP fails with the bounds
 (counted: ``qp.relaxed`` in the log), otherwise it is free at a large weight (a soft bound;
@@ -40,14 +44,15 @@ from ..camera import PinholeCamera, points_in_camera
 from ..features import point_acceleration_terms
 from ..qp import INF, Constraint
 from ..state import LOCAL, RobotState
-from .base import RowConstraint, damper_ratio
+from .base import RowConstraint, damper_ratio, damper_reach
 
 
 def avoidance_rhs(e_k: float, e_bar: float, delta_s: float, delta_i: float, xi: float, xi_off: float):
     """Right-hand side of eq. 30 for one row: ξ (e_k − e_s)/(e_i − e_s) − ξ_off while the row acts
-    (e_k > e_i), the ratio clipped at −1; None otherwise (NaN e_k included)."""
+    (closer to the bound than ``damper_reach``), the ratio clipped at −1; None otherwise (NaN e_k
+    included)."""
     d = e_bar - e_k  # the distance to the bound, whose damper this is
-    if not (d < delta_i and math.isfinite(d)):
+    if not (d < damper_reach(delta_s, delta_i) and math.isfinite(d)):
         return None
     return xi * damper_ratio(d, delta_s, delta_i) - xi_off
 

@@ -1,8 +1,10 @@
 """Joint position limits as velocity dampers, and joint velocity limits, as bounds on q̈.
 
 Velocity damper (the form of the paper's framework): with d the distance to a limit, d_i the
-interactive and d_s the safety distance, while d < d_i the next velocity toward the limit is
-capped so that it vanishes at d_s:
+interactive and d_s the safety distance, while d < d_s + 2 (d_i − d_s) (``constraints.base.
+damper_reach``: one ramp before d_i, where the paper starts it, so that a joint arriving faster
+than ξ is braked along the line, not in one tick) the next velocity toward the limit is capped
+so that it vanishes at d_s:
 
     q̇ + Δt q̈ ≥ −ξ (d − d_s)/(d_i − d_s)      (lower limit, d = q − q_min)
     q̇ + Δt q̈ ≤  ξ (d − d_s)/(d_i − d_s)      (upper limit, d = q_max − q)
@@ -18,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..qp import INF, Bounds
+from .base import damper_reach
 from ..robot import Robot
 from ..state import RobotState
 
@@ -35,7 +38,8 @@ class JointLimits:
         self._a = damper_gain_rad_s / (d_i - d_s)
         self._c_lo = self._a * (self.q_min + d_s)
         self._c_hi = self._a * (self.q_max - d_s)
-        self._zone_lo, self._zone_hi = self.q_min + d_i, self.q_max - d_i  # the dampers act beyond
+        reach = damper_reach(d_s, d_i)
+        self._zone_lo, self._zone_hi = self.q_min + reach, self.q_max - reach  # the dampers act beyond
         self._inv_dt = 1.0 / dt
         n = robot.n_joints
         self.cols = slice(qdd_cols.stop - n, qdd_cols.stop)

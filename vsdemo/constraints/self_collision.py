@@ -19,7 +19,7 @@ pairs (CPU time, the project's shared 2-core machine):
   d_i of a few cm.
 
 Hulls, then: the C++ part is negligible and the cost is Python: ``constraint()`` takes ~12 µs when
-no pair is within d_i (standing), ~60 µs with 4 pairs active and ~100 µs with all 15 active
+no pair is near (standing), ~60 µs with 4 pairs active and ~100 µs with all 15 active
 (one ``computeJointJacobiansTimeVariation`` pass on this object's own pinocchio data, ~3 µs, then
 plain-float arithmetic per pair and two matrix products).
 
@@ -51,18 +51,21 @@ approach, so the damper brakes tangential motion near a body more than needed, n
 different body rotations no sign is guaranteed. (mc_rtc/Tasks adds ṅ by a backward difference of
 n across ticks; not done here, the constraint is memoryless.)
 
-Velocity damper on the next velocity (the form of joint_limits.py), while d < d_i:
+Velocity damper on the next velocity (the form of joint_limits.py), while d < d_s + 2 (d_i − d_s)
+(``constraints.base.damper_reach``; the paper starts it at d_i):
 
     ḋ + Δt d̈ ≥ −ξ (d − d_s)/(d_i − d_s)
     ⇔   nᵀ(J_b − J_a) q̈ ≥ (−ξ ratio − ḋ)/Δt − nᵀ(J̇_b q̇ − J̇_a q̇),   ratio = (d − d_s)/(d_i − d_s)
 
-The approach speed allowed falls from ξ at d_i to 0 at d_s; past d_s the ratio is negative and
+The approach speed allowed falls from 2ξ where the row starts, through ξ at d_i, to 0 at d_s;
+past d_s the ratio is negative and
 the row stays active and pushes the bodies apart (ratio clipped at −1: at most ξ of separation
 speed is asked, also in a deep penetration, so the row never demands a violent motion). Rows of
-pairs at d ≥ d_i (or that coal answered with a non-finite result) keep their place with a zero
+pairs farther (or that coal answered with a non-finite result) keep their place with a zero
 row and a −INF lower bound (fixed row count). Upper bounds are +INF. The row is hard: a pair
-entering d_i faster than ξ asks the whole braking in one tick, (|ḋ| − ξ)/Δt, which the QP may
-find infeasible together with the torque limits (the controller then falls back).
+arriving faster than 2ξ asks the rest of the braking in one tick, (|ḋ| − 2ξ)/Δt, which the QP may
+find infeasible together with the torque limits (the controller then falls back); started at
+d_i, the damper asked it of any pair faster than ξ (self_collision's shoulders: 63 and 81 rad/s²).
 """
 
 from __future__ import annotations
@@ -75,7 +78,7 @@ from ..config import ConfigError
 from ..qp import INF, Constraint
 from ..robot import Robot
 from ..state import RobotState
-from .base import RowConstraint, damper_ratio
+from .base import RowConstraint, damper_ratio, damper_reach
 
 # coal's default 1e-6 stops GJK early: the distance is then off by up to ~1e-6 m, and its finite
 # differences (h = 1e-6) by up to 0.65 against nᵀ(J_b − J_a); with 1e-10 they agree to 1e-8.
@@ -146,8 +149,8 @@ class SelfCollision(RowConstraint):
 
     A row constraint on the q̈ columns ``qdd_cols``: ``rows = len(pairs)`` rows, always. Per tick,
     after :meth:`constraint` (which needs ``state.update`` done for this tick): ``distances_m``
-    (signed, every pair), ``active`` (d < d_i and a valid answer), and for the pairs within d_i
-    ``normals`` (a → b), ``witness_a_m``, ``witness_b_m`` (world; NaN for the others),
+    (signed, every pair), ``active`` (d below ``damper_reach`` and a valid answer), and for those
+    pairs ``normals`` (a → b), ``witness_a_m``, ``witness_b_m`` (world; NaN for the others),
     ``distance_rates_m_s`` (ḋ), ``jacobian`` rows nᵀ(J_b − J_a) and ``drift`` nᵀ(J̇_b q̇ − J̇_a q̇)
     (zero for the others). :meth:`distance_terms` computes them for every pair,
     :meth:`compute_distances` only the distances.
@@ -170,6 +173,7 @@ class SelfCollision(RowConstraint):
         self.dt = dt
         self.d_s = safety_distance_m
         self.d_i = interactive_distance_m
+        self._reach = damper_reach(safety_distance_m, interactive_distance_m)  # rows act below it
         self.xi = damper_gain_m_s
         self.rows = len(self.pairs)
 
@@ -332,7 +336,7 @@ class SelfCollision(RowConstraint):
 
     def constraint(self, state: RobotState) -> Constraint:
         d = self._distances(state)
-        near = [k for k in self._all if d[k] < self.d_i]
+        near = [k for k in self._all if d[k] < self._reach]
         lo, active = self._lo, self.active
         lo.fill(-INF)
         active.fill(False)
