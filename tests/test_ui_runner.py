@@ -349,6 +349,17 @@ def test_convergence_watch_says_not_converging_after_an_unreachable_move():
     stuck = [(t, watch.state(t, 3.0, 1.0)) for t in 10.0 + dt * np.arange(200)]
     assert all(s == "converging" for t, s in stuck if t < 10.0 + NOT_CONVERGING_AFTER_S)
     assert stuck[-1][1] == "not converging"
+    # an error settled on the threshold (a goal at the edge of reach): once converged, it stays so
+    # while within CONVERGED_HYSTERESIS of it, and a new goal starts over
+    from vsdemo.ui.snapshot import CONVERGED_HYSTERESIS
+
+    watch.target_at(20.0, np.ones(3))
+    noisy = [0.9, 1.2, 0.95, 1.3, 1.1, 0.99] * 20
+    on_edge = [watch.state(20.0 + dt * i, e, 1.0) for i, e in enumerate(noisy)]
+    assert set(on_edge) == {"converged"}  # (without the hysteresis: converging at every 1.2)
+    assert watch.state(24.0, 1.01 * CONVERGED_HYSTERESIS, 1.0) != "converged"
+    watch.target_at(25.0, np.zeros(3))
+    assert watch.state(25.0, 1.2, 1.0) == "converging"
 
 
 def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path, monkeypatch):

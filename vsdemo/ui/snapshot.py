@@ -80,22 +80,28 @@ class Snapshot:
 
 
 NOT_CONVERGING_AFTER_S = 1.5  # after a target move, an error that stopped shrinking for this long
+CONVERGED_HYSTERESIS = 1.5    # once converged, until the error exceeds 1.5 × the threshold
 
 
 class ConvergenceWatch:
     """Says whether a task is converging: after its target (or goal) moved, an error that has not
     shrunk by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance
-    wins). Fed at snapshot time (a move is noticed within a snapshot period, ~25 ms)."""
+    wins). "Converged" below the threshold, and stays so until the error exceeds it by
+    CONVERGED_HYSTERESIS: an error settled on the threshold (a goal at the edge of reach) flipped
+    the status and the alert several times a second. Fed at snapshot time (a move is noticed
+    within a snapshot period, ~25 ms)."""
 
     def __init__(self):
         self.history: deque[tuple[float, float]] = deque()
         self.last_move_t = 0.0
         self._last_target = None
+        self._converged = False
 
     def target_at(self, t: float, position_m: np.ndarray) -> None:
         if self._last_target is None or np.linalg.norm(position_m - self._last_target) > 1e-4:
             self.last_move_t = t
             self.history.clear()
+            self._converged = False
         self._last_target = position_m
 
     def state(self, t: float, error_norm: float, converged_below: float) -> str:
@@ -103,7 +109,8 @@ class ConvergenceWatch:
         hist.append((t, error_norm))
         while hist and hist[0][0] < t - NOT_CONVERGING_AFTER_S:
             hist.popleft()
-        if error_norm < converged_below:
+        self._converged = error_norm < converged_below * (CONVERGED_HYSTERESIS if self._converged else 1.0)
+        if self._converged:
             return "converged"
         if t - self.last_move_t < NOT_CONVERGING_AFTER_S or len(hist) < 2:
             return "converging"
