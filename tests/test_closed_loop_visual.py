@@ -114,6 +114,7 @@ def test_open_loop_reach_with_the_wrong_model_misses():
     s = run_scenario("hand_pbvs_model_error", "position", 3.0, "hand.pose_source=model")
     assert not s["fell"]
     assert s["tasks"]["hand"]["final_error"]["position_m"] > 0.05
+    assert s["tasks"]["hand"]["lost_frames"] == 0  # no marker looked for: none lost
 
 
 def test_frames_that_miss_the_marker_briefly_do_not_fade_the_hand_task():
@@ -130,11 +131,17 @@ def test_frames_that_miss_the_marker_briefly_do_not_fade_the_hand_task():
         while loop.t < 0.5:
             loop.step()
         assert loop.hand.visible and loop.hand.fade == 1.0
-        last_seen = loop.perception.link_pose.t_measured
+        link = loop.perception.link_pose
+        last_seen, last_pose = link.t_measured, link.T_world_link.copy()
         loop.perception.marker.estimate = lambda *a, **k: MarkerPose(False)  # every frame misses it
         while loop.t < last_seen + HAND_HOLD_LOST_S - loop.dt:
             loop.step()
             assert loop.hand.visible and loop.hand.fade == 1.0, loop.t
+            # on the pose predicted from the model's motion since, not the last one measured
+            T_model = loop.controller.state.placement(loop.hand_frame_id)
+            predicted = loop.hand_goal(loop.t - loop.dt).actInv(link.current(T_model))
+            assert np.allclose(loop.hand.T_d_p.homogeneous, predicted.homogeneous, atol=1e-12)
+        assert np.linalg.norm(last_pose.actInv(link.current(T_model)).translation) > 1e-4  # it moved
         assert loop.perception.marker_lost_frames >= 3
         while loop.t < last_seen + HAND_HOLD_LOST_S + loop.cfg.hand.fade_s + 0.05:
             loop.step()

@@ -326,11 +326,27 @@ def test_marker_pose_with_one_dot_hidden_comes_from_the_prediction(robot):
     predicted = truth * pin.SE3(pin.exp3(np.array([0.05, 0.0, 0.0])), np.array([0.01, 0.0, 0.0]))
     for hidden in range(len(dots)):
         pose = est.estimate(covered(hidden), T_camera_link_predicted=predicted)
-        assert pose.detected and pose.three_dots, hidden
+        assert pose.detected and pose.three_dots and np.isnan(pose.reprojection_error_px), hidden
         err = truth.actInv(pose.T_camera_link)
         assert np.linalg.norm(err.translation) < 0.005 and np.linalg.norm(pin.log3(err.rotation)) < 0.03, hidden
         assert not est.estimate(covered(hidden)).detected
     assert not est.estimate(covered(0, 1), T_camera_link_predicted=predicted).detected
+
+    # Through Perception, as the loop calls it: the prediction is the link's belief (world) seen
+    # from the model's camera; the frame's pose lands in the world within the same tolerance.
+    from vsdemo.marker import MarkerPose
+    from vsdemo.perception import Perception
+
+    T_world_link = T_wc * truth
+    for hidden in range(len(dots)):  # (each has two P3P poses in front of the camera)
+        perception = Perception(est.camera, 30.0, 0.005, {}, 0.0, "predict", 0, marker=est)
+        link = perception.link_pose
+        # the belief: a frame at 0.9 s measured it 1 cm and 0.05 rad off, the model's link still there
+        link.correct(MarkerPose(True, predicted), T_wc, T_world_link, 0.9)
+        perception.process(covered(hidden), None, 1.0, T_world_camera_model=T_wc, T_world_link_model=T_world_link)
+        assert perception.last_marker_pose.three_dots and link.visible and link.t_measured == 1.0, hidden
+        err = T_world_link.actInv(link.T_world_link)
+        assert np.linalg.norm(err.translation) < 0.005 and np.linalg.norm(pin.log3(err.rotation)) < 0.03, hidden
 
 
 def test_a_three_dot_pose_against_the_prediction_is_never_taken():

@@ -83,9 +83,10 @@ class LinkPoseEstimate:
     ᵂT_p(t) = ᵂT_p(frame) · ᵂT_p,model(frame)⁻¹ · ᵂT_p,model(t).
     Outliers: a 4-point PnP occasionally returns a pose far from the prediction (a dot partly
     hidden by the hand biases its centre); a measurement more than ``gate_m`` / ``gate_rad``
-    from the prediction is rejected, unless ``reacquire_after`` frames in a row disagree (then
-    the prediction, not the camera, is taken to be wrong). A pose from three dots (one hidden)
-    has the prediction as its only check: outside the gate it is always rejected.
+    from the prediction is rejected, unless ``reacquire_after`` four-dot frames in a row disagree
+    (then the prediction, not the camera, is taken to be wrong). A pose from three dots (one
+    hidden) has the prediction as its only check: outside the gate it is always rejected, and it
+    does not count toward re-acquiring.
     """
 
     def __init__(self, hold: str, gate_m: float = 0.03, gate_rad: float = 0.15, reacquire_after: int = 3):
@@ -110,7 +111,7 @@ class LinkPoseEstimate:
         if predicted is not None and (self._disagreeing < self.reacquire_after or pose.three_dots):
             delta = predicted.actInv(measured)
             if np.linalg.norm(delta.translation) > self.gate_m or np.linalg.norm(pin.log3(delta.rotation)) > self.gate_rad:
-                self._disagreeing += 1
+                self._disagreeing += not pose.three_dots  # (only four-dot poses vote to re-acquire)
                 self.rejected += 1
                 self.visible = False
                 return
@@ -167,7 +168,7 @@ class Perception:
         """True at the first tick at or after each frame time k / rate_hz."""
         return frame_due(tick, self.dt, self.frames, self.rate_hz)
 
-    def process(self, rgb: np.ndarray, depth_m: np.ndarray, t: float, T_world_camera_model: pin.SE3 | None = None,
+    def process(self, rgb: np.ndarray, depth_m: np.ndarray | None, t: float, T_world_camera_model: pin.SE3 | None = None,
                 T_world_link_model: pin.SE3 | None = None, twists_since: Sequence[np.ndarray] = ()) -> None:
         """A new frame, taken at time ``t``: detect every sphere and the marker (with seeded pixel
         noise). The points it sees are set to their measurements; the others keep their

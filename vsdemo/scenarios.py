@@ -459,8 +459,16 @@ class HandScenario(Scenario):
             "truth.hand.error": np.concatenate([T_d_p.translation, theta_u(T_d_p.rotation)]),
             "tasks.hand.error": hand.error(),
             "tasks.hand.weight": hand.weight * hand.fade,
-            "features.hand_marker.visible": bool(loop.perception.link_pose.visible if loop.perception else hand.visible),
+            "features.hand_marker.visible": self._marker_seen(),
         }
+
+    def _marker_seen(self) -> bool:
+        """The hand's marker accepted in the last frame; with the pose from the model (no marker
+        looked for) the task's own visibility."""
+        loop = self.loop
+        if loop.perception is not None and loop.perception.marker is not None:
+            return bool(loop.perception.link_pose.visible)
+        return bool(loop.hand.visible)
 
     @classmethod
     def metrics(cls, log: dict, cfg: RunConfig) -> dict:
@@ -483,7 +491,7 @@ class HandScenario(Scenario):
                     "lost_frames": int((frames & ~log["features.hand_marker.visible"]).sum()),
                     "pose_source": h.pose_source,
                     "hand_pose_from": {
-                        "vision": "marker dots detected in the camera image, cv2.solvePnP",
+                        "vision": "marker dots detected in the camera image, cv2.solvePnP (cv2.solveP3P with one hidden)",
                         "model": "forward kinematics of the controller's (possibly wrong) model: open loop",
                     }[h.pose_source],
                     "model_error_rad": cfg.model_error.offset_rad if cfg.model_error.enabled else 0.0,
