@@ -388,6 +388,6 @@ def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path, mon
             "; could not build scenario 'gaze': no such thing"), r.notice
         assert r.scenario_cfg.scenario == "push" and r.error == ""  # the running scenario stays
         snapshot = r.snapshot()  # (the tabs show the running one again: test_ui_toggles)
-        assert snapshot.failed_builds == 1 and snapshot.scenario == "push"
+        assert (snapshot.failed_builds, snapshot.failed_scenario, snapshot.scenario) == (1, "gaze", "push")
     finally:
         r.loop.close()

@@ -241,13 +241,29 @@ def test_a_scenario_that_fails_to_build_is_not_left_shown(app):
     stale = Snapshot(scenario=running, status="running", gains=running_gains, target_m=target)
     app._update_status(stale)
     assert app.scenario.value == "stand"  # not refused yet: on its way
-    app._update_status(Snapshot(scenario=running, status="running", gains=running_gains, target_m=target,
-                                failed_builds=stale.failed_builds + 1))
+    failed = Snapshot(scenario=running, status="running", gains=running_gains, target_m=target,
+                      target_radius_m=0.07, failed_builds=stale.failed_builds + 1, failed_scenario="stand")
+    app._update_status(failed)
     assert app.scenario.value == running and app._shown_scenario == running
     app.gain_task.value = "com"
     app._show_gains()
     assert (app.k_slider.value, app.zeta_slider.value, app.w_slider.value) == running_gains["com"]
-    assert np.allclose(app.gizmo.position, target) and app.gizmo.visible
+    assert np.allclose(app.gizmo.position, target) and app.gizmo.visible and app.target_sphere.radius == 0.07
+    # a newer choice on its way is not undone by that failure's snapshots, nor by another
+    # scenario's failure
+    app.scenario.value = "push"
+    app._on_scenario(SimpleNamespace(client=object()))
+    app._update_status(failed)
+    app._update_status(Snapshot(scenario=running, status="building"))
+    app._update_status(Snapshot(scenario=running, status="running", failed_builds=failed.failed_builds + 1,
+                                failed_scenario="gaze"))
+    assert app.scenario.value == "push" and app._shown_scenario == "push"
+    app._update_status(Snapshot(scenario=running, status="building", failed_builds=failed.failed_builds + 2,
+                                failed_scenario="push"))
+    assert app.scenario.value == "push"  # (still building: not refused yet)
+    app._update_status(Snapshot(scenario=running, status="running", failed_builds=failed.failed_builds + 2,
+                                failed_scenario="push"))
+    assert app.scenario.value == running
 
 
 def test_a_drag_past_the_target_box_leaves_the_gizmo_on_the_target_in_every_tab(app, monkeypatch):
@@ -282,3 +298,12 @@ def test_a_drag_past_the_target_box_leaves_the_gizmo_on_the_target_in_every_tab(
     position, excluded = sent[-1]
     assert excluded is None and np.allclose(position, clamped)
     assert np.allclose(app.commands.take()[0]["target"], clamped)
+
+
+def test_the_page_says_where_record_saves():
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        app = App(server, _NoLoop(), load_run_config("stand"), runs_dir="/data/my-runs")
+        assert "under /data/my-runs/ as a headless run" in app.instructions.content
+    finally:
+        server.stop()

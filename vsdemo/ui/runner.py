@@ -139,7 +139,8 @@ class RealTimeRunner:
         self.seq = 0
         self.settings: dict[Any, Any] = {}  # toggles and gains: folded into every build
         self.build_count = 0
-        self.failed_builds = 0  # builds refused: a tab shows its choice until told it failed
+        self.failed_builds = 0  # builds refused, and the scenario of the last: a tab shows its
+        self.failed_scenario = ""  # choice until told it failed
         self.scene_objects: list = []
         self.recording: SessionRecording | None = None
         self.recorded = ""  # the last finished recording's folder
@@ -194,6 +195,7 @@ class RealTimeRunner:
             self.notice = f"{stopped}; {failed}" if stopped else failed  # where a recording went, too
             traceback.print_exc()
             self.failed_builds += 1
+            self.failed_scenario = scenario_cfg.scenario
             if self.loop is None:
                 self.error = self.notice
             return False
@@ -395,7 +397,8 @@ class RealTimeRunner:
         s.t = loop.t
         state = loop.last_state if loop.last_state is not None else loop.sim.read_state()
         s.q = state.q.copy()
-        s.build, s.failed_builds, s.scene_objects = self.build_count, self.failed_builds, self.scene_objects
+        s.build, s.scene_objects = self.build_count, self.scene_objects
+        s.failed_builds, s.failed_scenario = self.failed_builds, self.failed_scenario
         if self.recording is not None:
             s.recording, s.recording_s = str(self.recording.out_dir), loop.t
             s.pushes_left = int(self.recording.can_push)

@@ -70,7 +70,7 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
             print(f"error: cannot serve the UI on {host}:{port}: the port is in use; choose another "
                   "with --port", file=sys.stderr)
             return 2
-        app = App(server, sim, cfg)
+        app = App(server, sim, cfg, runs_dir)
         app.start()
         shown = f"[{host}]" if ":" in host else host  # the address bound (localhost may resolve to another)
         print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in a child process; "

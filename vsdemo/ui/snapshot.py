@@ -26,6 +26,7 @@ class Snapshot:
     q: np.ndarray | None = None         # sim truth: base position, quaternion xyzw, joints
     target_m: np.ndarray | None = None  # the sphere's position in the simulator
     target_home_m: tuple = (0.0, 0.0, 0.0)
+    target_radius_m: float = 0.05
     script_playing: bool = False
     has_camera: bool = False
     image: np.ndarray | None = None     # (H, W, 3) uint8, the robot's latest camera frame
@@ -72,6 +73,7 @@ class Snapshot:
     bounds_px: dict | None = None               # field-of-view constraint rectangles, if any
     build: int = 0                              # counts scenario (re)builds
     failed_builds: int = 0                      # counts builds that failed (the old loop runs on)
+    failed_scenario: str = ""                   # the scenario of the last one
     scene_objects: list = field(default_factory=list)  # static bodies: ("box", centre, half, rgba) |
                                                 # ("sphere", centre, radius, rgba)
 
@@ -137,6 +139,7 @@ def scene_objects(cfg) -> list:
 def fill_target(loop, s: Snapshot) -> None:
     if loop.cfg.target.enabled:
         s.target_m = loop.sim.target_position()
+        s.target_radius_m = loop.cfg.target.radius_m
         s.target_home_m = tuple(loop.cfg.target.start_m)
         s.script_playing = loop.target_script is not None
 

@@ -12,11 +12,12 @@ import threading
 import time
 import traceback
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 
 from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
-from .commands import GAIN_TASKS, PUSH_MAX_N, TOGGLES, clamp_gains, clamp_target, gain_ranges
+from .commands import GAIN_TASKS, PUSH_MAX_N, TARGET_BOX_M, TOGGLES, clamp_gains, clamp_target, gain_ranges
 from .panel import camera_panel_image, placeholder_image
 from .runner import config_toggles
 from .snapshot import Snapshot
@@ -54,7 +55,7 @@ INSTRUCTIONS = (
     "reach or behind the robot are fine: the status says the gaze is not converging, or the "
     "target not visible. "
     "With the hand task on, the second gizmo (with rings) is the hand's goal pose. "
-    "**Record** restarts the scenario and saves the session under runs/ as a headless run "
+    "**Record** restarts the scenario and saves the session under {runs}/ as a headless run "
     "(replayable). Orbit: left-drag · pan: right-drag · zoom: wheel."
 )
 
@@ -232,9 +233,10 @@ class ErrorPlot:
 class App:
     """The scene, the GUI and the streaming thread of one viser server."""
 
-    def __init__(self, server, backend, cfg: RunConfig):
+    def __init__(self, server, backend, cfg: RunConfig, runs_dir: Path | str = "runs"):
         from ..robot import load_robot
 
+        self.runs_dir = runs_dir  # where Record saves (the page says so)
         self.server = server
         self.backend = backend
         self.cfg = cfg
@@ -375,7 +377,7 @@ class App:
         self._notice_shown_s = 0.0  # ...and how long it has been on screen [s]
         self._notice_on_screen = False
         self._alert_t = 0.0  # when the alert was last updated (perf_counter)
-        gui.add_markdown(f"<sub>{INSTRUCTIONS}</sub>")
+        self.instructions = gui.add_markdown(f"<sub>{INSTRUCTIONS.format(runs=self.runs_dir)}</sub>")
         with gui.add_folder("Run"):
             scenarios = available_scenarios()
             self.scenario = gui.add_dropdown("Scenario", options=scenarios,
@@ -451,9 +453,11 @@ class App:
         """The clamped position to every tab, the dragging one included. During a drag viser
         echoes the pose to the other tabs after this callback, a message that excludes the dragging
         tab and supersedes the clamped one; and it sends nothing for a position it already holds.
-        Nudged and put back, the gizmo lands where the target is in every tab."""
+        Nudged (1 mm toward the box's centre, so never out of it) and put back, the gizmo lands
+        where the target is in every tab."""
         p = np.array(self.gizmo.position)
-        self.gizmo.position = tuple(p + 1e-3)
+        centre = np.mean(TARGET_BOX_M, axis=1)
+        self.gizmo.position = tuple(p + 1e-3 * np.sign(centre - p))
         self.gizmo.position = tuple(p)
 
     def _on_hand_gizmo(self, event) -> None:
@@ -524,7 +528,7 @@ class App:
         if name not in available_scenarios() or name == self._shown_scenario:
             return
         try:
-            cfg = self._scenario_config(name)
+            cfg = self.cfg if name == self.cfg.scenario else load_run_config(name)
         except ConfigError as exc:
             self.alert.content = f"**error:** {exc}"
             self.scenario.value = self._shown_scenario  # the one still running
@@ -759,8 +763,8 @@ class App:
                 self.scenario.value = s.scenario
         if s.failed_builds != self._failed_builds and s.status != "building":
             self._failed_builds = s.failed_builds
-            if s.scenario and s.scenario != self._shown_scenario:  # the choice did not build: the
-                self._show_running_scenario(s)                     # old one runs on, shown again
+            if s.failed_scenario == self._shown_scenario != s.scenario:  # the choice shown did not
+                self._show_running_scenario(s)                            # build: the old one runs on
 
     def _show_running_scenario(self, s: Snapshot) -> None:
         """The dropdown, the gains and the target gizmo as the running loop has them (after a
@@ -772,11 +776,7 @@ class App:
         self.gizmo.visible = s.target_m is not None
         if s.target_m is not None:
             self.gizmo.position = tuple(s.target_m)
-        self.target_sphere.radius = self._scenario_config(s.scenario).target.radius_m
-
-    def _scenario_config(self, name: str) -> RunConfig:
-        """The config a scenario choice builds from (the app's own for its first scenario)."""
-        return self.cfg if name == self.cfg.scenario else load_run_config(name)
+            self.target_sphere.radius = s.target_radius_m
 
     def _sanitize_gui(self) -> None:
         """Put back valid values where a client wrote garbage into a GUI element.
