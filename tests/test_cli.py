@@ -395,6 +395,10 @@ def test_report_on_a_run_folder_it_cannot_write_is_one_line(tmp_path, monkeypatc
     assert main(["compare", str(out), str(out)]) == 2
     assert capsys.readouterr().err.strip() == (f"error: {out}: no summary.json yet "
                                                f"(`python app.py report {out}` makes it from the log)")
+    (out / "config.yaml").write_text("a: [1\n")  # a broken config names its file once
+    assert main(["report", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {out / 'config.yaml'}") and err.count("config.yaml") == 1, err
 
 
 def test_progress_is_a_rewritten_line_on_a_terminal_and_lines_in_a_file():

@@ -286,8 +286,9 @@ def report(run_dir: Path) -> dict:
     run_dir = Path(run_dir)
     try:
         cfg = load_run_config(config_file=run_dir / "config.yaml")
-    except ConfigError as exc:
-        raise ConfigError(f"{run_dir / 'config.yaml'}: {exc}") from None
+    except ConfigError as exc:  # named once: YAML errors name the file already
+        path = str(run_dir / "config.yaml")
+        raise ConfigError(str(exc) if str(exc).startswith(path) else f"{path}: {exc}") from None
     log = read_log(run_dir / "log")
     old_path = run_dir / "summary.json"
     missing = "no summary.json"
