@@ -168,8 +168,9 @@ class Perception:
         """True at the first tick at or after each frame time k / rate_hz."""
         return frame_due(tick, self.dt, self.frames, self.rate_hz)
 
-    def process(self, rgb: np.ndarray, depth_m: np.ndarray | None, t: float, T_world_camera_model: pin.SE3 | None = None,
-                T_world_link_model: pin.SE3 | None = None, twists_since: Sequence[np.ndarray] = ()) -> None:
+    def process(self, rgb: np.ndarray, depth_m: np.ndarray | None, t: float,
+                T_world_camera_model: pin.SE3 | None = None, T_world_link_model: pin.SE3 | None = None,
+                twists_since: Sequence[np.ndarray] = ()) -> None:
         """A new frame, taken at time ``t``: detect every sphere and the marker (with seeded pixel
         noise). The points it sees are set to their measurements; the others keep their
         prediction, which :meth:`between_frames` has already brought to this tick.

@@ -20,9 +20,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..qp import INF, Bounds
-from .base import damper_reach
 from ..robot import Robot
 from ..state import RobotState
+from .base import damper_reach
 
 
 class JointLimits:
