@@ -108,3 +108,52 @@ def test_a_notice_leaves_the_alert_after_a_while(monkeypatch):
         assert app.alert.content == ""
     finally:
         server.stop()
+
+
+def test_while_building_the_status_shows_no_numbers_of_the_last_build():
+    """The building snapshot comes from the loop being replaced: its time and errors are not the
+    new scenario's, so the status table shows none (the rows stay, so the panel does not jump)."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        app = App(server, _NoSnapshots(), load_run_config("gaze_occlusion"))
+        old = running(t=253.89, gaze_state="converging", gaze_error_px=(9.1, 0.0), hand_state="not converging",
+                      hand_error=(0.029, 0.35))
+        shown = app._status_text(old)
+        assert "253.89" in shown and "9.1 px" in shown
+        old.status = "building"
+        building = app._status_text(old)
+        assert "building" in building and "253.89" not in building and "9.1" not in building
+        assert building.count("\n") == shown.count("\n")
+    finally:
+        server.stop()
+
+
+def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():
+    """Centring the wrist, the gaze follows a hand that moves every tick: its convergence is
+    judged from the moves of the hand's goal (it said "converging" for ever), and when it stalls
+    the alert is the hand's, not the target's "bring the marker back"."""
+    import numpy as np
+    import pinocchio as pin
+
+    from vsdemo.ui.snapshot import NOT_CONVERGING_AFTER_S, ConvergenceWatch, fill_gaze
+
+    goal = [pin.SE3(np.eye(3), np.array([0.4, -0.2, 1.0]))]
+    gaze = SimpleNamespace(enabled=True, use_Le_dot=True, visible=True, desired_xy=(0.0, 0.0),
+                           error=lambda: np.array([0.05, 0.0]))  # stalled at 0.05 (threshold 0.01)
+    loop = SimpleNamespace(gaze=gaze, gaze_on_wrist=True, t=0.0, hand_goal=lambda t: goal[0],
+                           cfg=load_run_config("hand_pbvs_model_error"), perception=SimpleNamespace(frames=1),
+                           camera=SimpleNamespace(fx=300.0, fy=300.0, normalized_to_pixel=lambda x, y: (160.0, 120.0)))
+    watch = ConvergenceWatch()
+    states = []
+    for k in range(round(2 * NOT_CONVERGING_AFTER_S / 0.025)):
+        loop.t = 0.025 * k
+        s = running()
+        fill_gaze(loop, s, watch)
+        states.append(s.gaze_state)
+    assert states[0] == "converging" and states[-1] == "not converging"
+    goal[0] = pin.SE3(np.eye(3), np.array([0.4, -0.1, 1.0]))  # the goal moves: converging again
+    s = running()
+    fill_gaze(loop, s, watch)
+    assert s.gaze_state == "converging"
+    stalled = alert_text(running(gaze_state="not converging", gaze_on_hand=True, hand_state="not converging"))
+    assert "hand task is not converging" in stalled and "Bring the marker back" not in stalled

@@ -175,7 +175,9 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     g = loop.gaze
     if g is None:
         return
-    if loop.cfg.target.enabled:
+    if loop.gaze_on_wrist:  # it follows the hand, which follows its goal: a goal move restarts it
+        watch.target_at(loop.t, loop.hand_goal(loop.t).translation)
+    elif loop.cfg.target.enabled:
         watch.target_at(loop.t, loop.sim.target_position())
     s.gaze_on, s.gaze_use_Le_dot, s.gaze_on_hand = g.enabled, g.use_Le_dot, bool(loop.gaze_on_wrist)
     s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
@@ -186,11 +188,7 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
         return
     e = g.error()
     s.gaze_error_px = (float(e[0] * loop.camera.fx), float(e[1] * loop.camera.fy))
-    norm, below = float(np.max(np.abs(e))), loop.cfg.gaze.converged_below
-    if loop.gaze_on_wrist:  # it follows the moving hand, not the target
-        s.gaze_state = "converged" if norm < below else "converging"
-    else:
-        s.gaze_state = watch.state(loop.t, norm, below)
+    s.gaze_state = watch.state(loop.t, float(np.max(np.abs(e))), loop.cfg.gaze.converged_below)
 
 
 def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:

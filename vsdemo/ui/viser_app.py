@@ -96,7 +96,7 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) 
     elif s.fell:
         when = f", at t = {s.fall_t:.2f} s" if s.fall_t is not None else ""
         text = f"⛔ **The robot fell** ({s.fall_reason}{when}). Press **Reset**."
-    elif s.gaze_state == "not converging":
+    elif s.gaze_state == "not converging" and not s.gaze_on_hand:  # (on the hand: the hand's alert)
         text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
                 "while balance keeps priority (or its gains are too low). Bring the marker back.")
     elif s.gaze_state == "not visible" and s.gaze_on_hand:
@@ -847,4 +847,6 @@ class App:
             ("active constraints", self._active_constraints(s)),
             ("target (sim)", target),
         ]
+        if s.status == "building":  # the numbers are the last build's, not the coming one's
+            rows = [rows[0]] + [(k, "–") for k, _ in rows[1:]]
         return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
