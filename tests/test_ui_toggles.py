@@ -177,12 +177,18 @@ def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, mon
     app._update_image(Snapshot(scenario="gaze", build=3, has_camera=True, image=None, frame=0))
     assert len(sent) == 3  # each build's own placeholder, not the first one kept
     plot = app.plots[0]
-    for t in (0.1, 0.2):
-        plot.hist.append((t, 1.0, 2.0))
+    for t in (8.1, 16.2):  # the last build's samples...
+        plot.add(Snapshot(t=t, gaze_error_px=(1.0, 2.0)))
     plot.draw()
-    plot.hist.clear()
+    plot.add(Snapshot(t=5.4))  # ...and the new build's present, without a sample
     plot.draw()
     assert np.isnan(plot.handle.data[1]).all()
+    assert list(plot.handle.data[0]) == [5.4 - viser_app.PLOT_WINDOW_S, 5.4]  # its own window, empty
+    running = app._shown_scenario  # (the module's app stays on its scenario for the other tests)
+    app._update_status(Snapshot(scenario=running, status="running", toggles={"gaze": None, "hand": None}))
+    assert not plot.handle.visible  # no gaze task: no gaze plot
+    app._update_status(Snapshot(scenario=running, status="running", toggles={"gaze": True, "hand": None}))
+    assert plot.handle.visible
 
 
 def test_a_gain_typed_while_recording_is_shown_back_as_the_loop_has_it(app):

@@ -225,8 +225,10 @@ class ErrorPlot:
             a = np.array(self.hist, dtype=float)
             self.handle.data = (a[:, 0], a[:, 1], a[:, 2])
             self._drawn = True
-        elif self._drawn:  # emptied (a reset, another scenario): cleared, not left as it was
-            self.handle.data = (np.zeros(2), np.full(2, np.nan), np.full(2, np.nan))
+        elif self._drawn:  # emptied (a reset, another scenario, a feature long lost): cleared, its
+            # axis the present window (a zero-width one left uPlot showing the last build's times)
+            t = max(self.last_t, 0.0)
+            self.handle.data = (np.array([t - PLOT_WINDOW_S, t]), np.full(2, np.nan), np.full(2, np.nan))
             self._drawn = False
 
 
@@ -736,6 +738,7 @@ class App:
         self.updates["image"] += 1
 
     def _update_status(self, s: Snapshot) -> None:
+        self.plots[0].handle.visible = s.toggles.get("gaze") is not None  # (hidden without the task)
         self.plots[1].handle.visible = s.toggles.get("hand") is not None
         for plot in self.plots:
             plot.draw()
