@@ -299,7 +299,10 @@ def test_a_drag_past_the_target_box_leaves_the_gizmo_on_the_target_in_every_tab(
                         _messages.TransformControlsUpdateMessage(name, (1.0, 0.0, 0.0, 0.0), far),
                         _messages.TransformControlsDragEndMessage(name)):
             ws.send(_encode(message))
-        wait_for(lambda: not app._dragging and sent and sent[-1][1] is None, 10, "the drag's end", interval_s=0.01)
+        # (a bool: wait_for takes an empty list for an answer; the echo's message comes before the end)
+        wait_for(lambda: bool(not app._dragging and any(excluded is not None for _, excluded in sent)
+                              and sent[-1][1] is None and np.allclose(sent[-1][0], clamped)),
+                 10, "the drag's end", interval_s=0.01)
     assert any(excluded is not None for _, excluded in sent)  # viser's echo to the other tabs ran
     position, excluded = sent[-1]
     assert excluded is None and np.allclose(position, clamped)
