@@ -32,9 +32,9 @@ from .vision import MARKER_HSV_RANGES, MARKER_RGB, ColorBlobDetector
 WALL_RGBA = (0.85, 0.82, 0.75, 1.0)
 FOV_HOLD_LOST_S = 1.0  # how long a lost feature stays constrained (predicted) [s]
 # How long the hand's pose is predicted on from its last measurement (the model's motion since;
-# its age by the frame's time) when frames miss the marker, before the PBVS task fades out: an arm stretched toward a goal
-# out of reach loses its marker for single frames, and fading the task out and in at each one
-# made the hand and the gaze on it oscillate.
+# its age by the frame's time) when frames miss the marker, before the PBVS task fades out: an
+# arm stretched toward a goal out of reach loses its marker for single frames, and fading the
+# task out and in at each one made the hand and the gaze on it oscillate.
 HAND_HOLD_LOST_S = 0.15
 # Where a hidden target goes: under the floor, out of every view.
 HIDDEN_TARGET_POSITION_M = (0.0, 0.0, -5.0)

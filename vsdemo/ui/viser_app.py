@@ -535,17 +535,13 @@ class App:
             self.alert.content = f"**error:** {exc}"
             self.scenario.value = self._shown_scenario  # the one still running
             return
-        self._shown_scenario = name
         self.commands.event("scenario", name)
-        self._gains = self._config_gains(cfg)
         with self._toggles_lock:  # the new scenario's toggles replace any change not yet applied
             self._toggles_shown.clear()
             self._toggles_sent.clear()
         self._show_toggles(config_toggles(cfg))
-        self._show_gains()
-        self.gizmo.position = tuple(cfg.target.start_m)
-        self.gizmo.visible = cfg.target.enabled
-        self.target_sphere.radius = cfg.target.radius_m
+        self._show_scenario(name, self._config_gains(cfg),
+                            cfg.target.start_m if cfg.target.enabled else None, cfg.target.radius_m)
 
     @staticmethod
     def _config_gains(cfg: RunConfig) -> dict:
@@ -767,19 +763,21 @@ class App:
         if s.failed_builds != self._failed_builds and s.status != "building":
             self._failed_builds = s.failed_builds
             if s.failed_scenario == self._shown_scenario != s.scenario:  # the choice shown did not
-                self._show_running_scenario(s)                            # build: the old one runs on
+                self._show_scenario(s.scenario, s.gains, s.target_m, s.target_radius_m)  # build
 
-    def _show_running_scenario(self, s: Snapshot) -> None:
-        """The dropdown, the gains and the target gizmo as the running loop has them (after a
-        scenario choice that failed to build had shown its own)."""
-        self._shown_scenario = s.scenario
-        self.scenario.value = s.scenario
-        self._gains = dict(s.gains)
+    def _show_scenario(self, name: str, gains: dict, target_m, target_radius_m: float) -> None:
+        """The dropdown, the gain sliders and the target gizmo for scenario ``name``: a user's
+        choice (its config's), or the running one again after a choice failed to build (the
+        loop's); ``target_m`` None: no target."""
+        self._shown_scenario = name
+        if self.scenario.value != name:
+            self.scenario.value = name
+        self._gains = dict(gains)
         self._show_gains()
-        self.gizmo.visible = s.target_m is not None
-        if s.target_m is not None:
-            self.gizmo.position = tuple(s.target_m)
-            self.target_sphere.radius = s.target_radius_m
+        self.gizmo.visible = target_m is not None
+        if target_m is not None:
+            self.gizmo.position = tuple(target_m)
+            self.target_sphere.radius = target_radius_m
 
     def _sanitize_gui(self) -> None:
         """Put back valid values where a client wrote garbage into a GUI element.
