@@ -324,6 +324,30 @@ def test_compare_with_a_corrupt_summary_names_the_file(tmp_path):
     assert lines[0].startswith(f"error: {tmp_path / 'b' / 'summary.json'}: not a valid summary.json")
 
 
+def test_compare_keeps_its_columns_with_a_metric_one_run_lacks(tmp_path):
+    """A metric only B has (a task A had off) shows "-" for A in the columns, a long number
+    included; a NaN in both (no sample) is no difference; a long text goes below its name."""
+    from vsdemo.headless import compare
+
+    summaries = {"a": {"rtf": 2.0, "gaze_error": float("nan"), "fall_time_s": None, "scenario": "stand"},
+                 "b": {"rtf": 3.5, "gaze_error": float("nan"), "fall_time_s": 1.25, "scenario": "hand_pbvs_model_error",
+                       "tasks": {"hand": {"final_error_m": 0.0002126674887075787, "enabled": True}}}}
+    for name, summary in summaries.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps(summary))
+    table = compare(tmp_path / "a", tmp_path / "b").splitlines()
+    rows = {line.split()[0]: line for line in table[1:] if not line.startswith(" ")}
+    assert set(rows) == {"rtf", "fall_time_s", "scenario", "tasks.hand.final_error_m", "tasks.hand.enabled"}
+    b_column_end = table[0].index(" B ") + 2  # the header's "B" ends B's column
+    for key in ("rtf", "fall_time_s", "tasks.hand.final_error_m", "tasks.hand.enabled"):
+        b_cell = rows[key].split()[2]
+        assert rows[key].index(b_cell) + len(b_cell) == b_column_end, rows[key]
+    assert rows["tasks.hand.final_error_m"].split()[1:] == ["-", "0.000212667"]
+    assert rows["fall_time_s"].split()[1:] == ["null", "1.25"]
+    assert rows["rtf"].split()[1:] == ["2", "3.5", "+1.5"]
+    assert table[table.index("scenario") + 1:][:2] == ["  A: stand", "  B: hand_pbvs_model_error"]
+
+
 def test_an_output_folder_that_refuses_files_is_one_line(tmp_path, monkeypatch):
     """An existing, empty --out on a read-only file system (simulated: root writes anyway):
     refused before the run, in one line."""

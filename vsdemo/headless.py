@@ -327,22 +327,43 @@ def flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
+CELL = 14  # characters of a value's column in compare's table
+ABSENT = "-"  # a metric one of the two summaries does not have (e.g. a task the other run had off)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _same(x, y) -> bool:
+    """Equal summary values, NaN (a metric with no sample, e.g. the error of a lost feature) included."""
+    return x == y or (_is_number(x) and _is_number(y) and math.isnan(x) and math.isnan(y))
+
+
+def _cell(v) -> str:
+    """A summary value as compare's table shows it."""
+    if _is_number(v):
+        return f"{v:.6g}"
+    return "null" if v is None else str(v)
+
+
 def compare(dir_a: Path, dir_b: Path) -> str:
-    """A table of the summaries' metrics that differ: a, b and b − a for numbers."""
+    """A table of the summaries' metrics that differ: a, b and b − a for numbers; "-" where a
+    summary lacks the metric; a text too long for its column is printed whole, below its name."""
     a = flatten(read_summary(Path(dir_a) / "summary.json"))
     b = flatten(read_summary(Path(dir_b) / "summary.json"))
-    keys = [k for k in sorted(set(a) | set(b)) if not k.startswith("final_joint_angles_rad") and a.get(k) != b.get(k)]
+    keys = [k for k in sorted(set(a) | set(b)) if not k.startswith("final_joint_angles_rad")
+            and not (k in a and k in b and _same(a[k], b[k]))]
     width = max([52, *map(len, keys)])
-    lines = [f"{'metric':<{width}} {'A':>14} {'B':>14} {'B - A':>12}"]
+    lines = [f"{'metric':<{width}} {'A':>{CELL}} {'B':>{CELL}} {'B - A':>12}"]
     for key in keys:
-        va, vb = a.get(key), b.get(key)
-        num = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb))
-        if not num and max(len(str(va)), len(str(vb))) > 14:  # a text too long for a cell: whole, below
-            lines += [key, f"  A: {va}", f"  B: {vb}"]
+        cells = [_cell(d[key]) if key in d else ABSENT for d in (a, b)]
+        if max(map(len, cells)) > CELL:
+            lines += [key, f"  A: {cells[0]}", f"  B: {cells[1]}"]
             continue
-        delta = f"{vb - va:+12.4g}" if num else ""
-        fmt = lambda v: f"{v:14.6g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else f"{str(v):>14}"
-        lines.append(f"{key:<{width}} {fmt(va)} {fmt(vb)} {delta}")
+        va, vb = a.get(key), b.get(key)
+        delta = f"{vb - va:+12.4g}" if _is_number(va) and _is_number(vb) else ""
+        lines.append(f"{key:<{width}} {cells[0]:>{CELL}} {cells[1]:>{CELL}} {delta}".rstrip())
     if len(lines) == 1:
         return "no metric differs (the joint angles are not compared)"
     return "\n".join(lines)
