@@ -163,7 +163,8 @@ def test_the_marker_buttons_are_off_in_a_scenario_without_a_marker(app):
 def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, monkeypatch):
     """Boxes of parts the new scenario lacks are unticked as well as greyed out; the camera panel
     says there is no camera (naming this scenario) or no frame yet, never the last build's frame;
-    an error plot whose history empties is cleared."""
+    an error plot's time axis runs to the present after its feature is lost, and a plot whose
+    history empties is cleared."""
     app, _ = app
     app._show_toggles({"occlusion": True, "model_error": True})
     app._show_toggles({"occlusion": None, "model_error": None})
@@ -177,6 +178,12 @@ def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, mon
     app._update_image(Snapshot(scenario="gaze", build=3, has_camera=True, image=None, frame=0))
     assert len(sent) == 3  # each build's own placeholder, not the first one kept
     plot = app.plots[0]
+    for t, seen in ((1.0, True), (1.5, True), (2.0, True), (2.5, False), (3.0, False)):  # then lost
+        plot.add(Snapshot(t=t, gaze_error_px=(1.0, 2.0) if seen else None))
+    plot.draw()
+    assert list(plot.handle.data[0]) == [1.0, 1.5, 2.0, 3.0]  # the axis to the present, 1 s unseen...
+    assert list(plot.handle.data[1][:3]) == [1.0] * 3 and np.isnan(plot.handle.data[1][3])  # ...drawn empty
+    plot.add(Snapshot(t=0.0))  # (a reset starts the history over)
     for t in (8.1, 16.2):  # the last build's samples...
         plot.add(Snapshot(t=t, gaze_error_px=(1.0, 2.0)))
     plot.draw()

@@ -194,7 +194,9 @@ class ErrorPlot:
     """A live uPlot of one task's error (two components) over the last PLOT_WINDOW_S sim seconds:
     one sample per new snapshot (up to SCENE_HZ), drawn at STATUS_HZ. Samples without a
     measurement (the feature not seen) are left out: uPlot bridges the gap (a NaN at the start of
-    the window would break its auto range); the status says "not visible"."""
+    the window would break its auto range); the status says "not visible". After the last sample
+    the time axis still runs to the present (one NaN point there, which draws nothing), so a lost
+    feature's last samples are not spread over the whole plot as if they were current."""
 
     def __init__(self, gui, title: str, labels: tuple[str, str], sample, visible: bool = True):
         self.sample = sample  # Snapshot -> (a, b) or None
@@ -223,6 +225,8 @@ class ErrorPlot:
     def draw(self) -> None:
         if len(self.hist) >= 2:
             a = np.array(self.hist, dtype=float)
+            if a[-1, 0] < self.last_t:  # no sample since: the axis to the present all the same
+                a = np.vstack([a, (self.last_t, np.nan, np.nan)])
             self.handle.data = (a[:, 0], a[:, 1], a[:, 2])
             self._drawn = True
         elif self._drawn:  # emptied (a reset, another scenario, a feature long lost): cleared, its
