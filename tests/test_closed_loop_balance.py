@@ -81,3 +81,25 @@ def test_tilt_of_a_quaternion():
     assert tilt_rad([0.0, 0.0, half, half]) == pytest.approx(0.0)        # a yaw: upright
     assert tilt_rad([half, 0.0, 0.0, half]) == pytest.approx(np.pi / 2)  # a quarter roll
     assert tilt_rad([0.0, 1.0, 0.0, 0.0]) == pytest.approx(np.pi)        # upside down
+
+
+def test_a_joint_reference_held_at_its_true_limit_stops_moving(robot):
+    """Position mode with the model error (+0.5 rad on the shoulder pitch): its reference reaches
+    the TRUE lower limit (−2.64 in model angles) where the model's own damper (at −3.14) still lets
+    it approach. Held there, the reference's velocity is stopped too: the controller, which reads
+    q̇ from the references, must not see the held joint moving."""
+    cfg = load_run_config("stand", assignments=["sim.command=position", "sim.physics_substeps=5",
+                                                "model_error.enabled=true"])
+    loop = ClosedLoop(cfg, robot)
+    try:
+        j = robot.joint_names.index(cfg.model_error.joint)
+        lower = robot.q_lower[j] + cfg.model_error.offset_rad
+        loop.q_ref[j], loop.v_ref[j] = lower + 1e-3, -0.6
+        loop.step()
+        assert loop.q_ref[j] == lower and loop.v_ref[j] == 0.0
+        loop.step()  # the controller saw it held: the posture task brings it back, inward
+        assert loop.q_ref[j] > lower and loop.v_ref[j] > 0.0
+        free = [k for k in range(robot.n_joints) if k != j]
+        assert np.count_nonzero(loop.v_ref[free]) > 0  # the others move as the QP asks
+    finally:
+        loop.close()

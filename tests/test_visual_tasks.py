@@ -137,6 +137,24 @@ def test_lost_feature_fades_out_and_back(robot, sample):
     assert task.objective(state).weight == 0.0
 
 
+def test_a_task_switched_on_fades_in(robot, sample):
+    """Fed its feature while switched off (the loop does), a task switched on starts at one fade
+    step of its weight, not at full weight: no step in the QP's cost."""
+    q, v, a, state, pw = sample
+    task = ImagePointTask("gaze", robot.camera_frame_id, 1, 1, 5.0, slice(0, robot.nv), robot.nv,
+                          (0, 0), True, fade_s=0.02, dt=0.005)
+    s, Z = image_point(robot, q, pw)
+    task.enabled = False
+    for _ in range(10):
+        task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
+    task.enabled = True
+    weights = []
+    for _ in range(5):
+        task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
+        weights.append(task.objective(state).weight)
+    assert weights == pytest.approx([1.25, 2.5, 3.75, 5.0, 5.0])
+
+
 def test_a_point_predicted_out_to_infinity_stays_unknown_without_raising():
     """Out of sight, a point predicted under a camera turning away runs off toward infinity, one
     under a camera moving onto it toward a zero depth; either becomes unknown (far off it

@@ -350,15 +350,26 @@ class ClosedLoop:
         if cfg.sim.command == "torque":
             self.sim.apply_torques(command.tau_Nm)
         else:
-            self.v_ref = self.v_ref + command.qdd[6:] * self.dt
-            self.q_ref = np.clip(self.q_ref + self.v_ref * self.dt, self.robot.q_lower + self.model_offset,
-                                 self.robot.q_upper + self.model_offset)
+            self._integrate_references(command.qdd[6:])
             self.sim.apply_joint_references(self.q_ref - self.model_offset, self.v_ref)
         self.sim.step()
         self.tick += 1
         self.monitor.update(state)
         self.last_state, self.last_command = state, command
         self.wall_time_s += time.perf_counter() - t_wall
+
+    def _integrate_references(self, qdd_joints: np.ndarray) -> None:
+        """Position mode: the joint references integrated from the QP's q̈ (model coordinates), held
+        inside the TRUE joint limits (the model's shifted by the model error). A reference held at
+        a limit has its velocity stopped too: the controller takes q̇ from the references, and its
+        dampers know only the model's limits (0.5 rad off on the erroneous joint), so it would see
+        that joint still moving (0.6 rad/s) while it is held."""
+        lower, upper = self.robot.q_lower + self.model_offset, self.robot.q_upper + self.model_offset
+        v = self.v_ref + qdd_joints * self.dt
+        q = self.q_ref + v * self.dt
+        self.q_ref = np.clip(q, lower, upper)
+        v[self.q_ref != q] = 0.0
+        self.v_ref = v
 
     def close(self) -> None:
         if self.renderer is not None:

@@ -1,7 +1,9 @@
 """Base of the visual servoing tasks: a measured feature that can be lost.
 
 While the feature is not measured the task fades out (its weight ramps to 0 over ``fade_s``),
-so the QP never sees a step in its cost; it fades back in when the feature is seen again.
+so the QP never sees a step in its cost; it fades back in when the feature is seen again. A task
+switched off (``enabled`` False, the UI's box) stays faded out while the feature is fed to it, so
+that switching it on fades it in too.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ class VisualTask(Task):
 
     def _set_visible(self, visible: bool) -> None:
         self.visible = visible
+        if not self.enabled:  # faded out while off (it had ramped to 1: switched on at full weight)
+            self.fade = 0.0
+            return
         step = self.fade_step if visible else -self.fade_step
         self.fade = min(max(self.fade + step, 0.0), 1.0)
 
