@@ -231,6 +231,24 @@ def test_a_scenario_choice_reaches_the_loop_while_the_stream_writes_the_old_one_
             assert app.scenario.value == name and ("scenario", shown) not in app.commands.take()[1]
 
 
+def test_a_slider_moved_right_after_a_gains_of_choice_changes_that_gain_only(app):
+    """"Gains of" set to the CoM, then its stiffness slider moved at once: the CoM's command is
+    the new k with the CoM's own ζ and w, never the values the sliders still held for the gaze."""
+    app, port = app
+    app._recording = False
+    com = app._gains["com"]
+    for k in (25.0, 30.0, 35.0):  # (the race needs the slider's message before the dropdown's effect)
+        app.gain_task.value = "gaze"
+        app._show_gains()
+        app.commands.take()
+        with client_while_a_stale_stream_runs(app, port, lambda: None) as ws:
+            ws.send(_encode(_messages.GuiUpdateMessage(app.gain_task._impl.uuid, {"value": "com"})))
+            ws.send(_encode(_messages.GuiUpdateMessage(app.k_slider._impl.uuid, {"value": k})))
+            sent = wait_for(lambda: app.commands.take()[0].get(("gains", "com")), 10, "the CoM's gains")
+        assert sent == (k, com[1], com[2]), (sent, com)
+        com = sent
+
+
 def test_a_push_force_out_of_range_is_clamped_as_the_gains_are(app):
     app, _ = app
     for typed, shown in ((1000.0, 300.0), (-50.0, 0.0), (float("nan"), 60.0), (120.0, 120.0)):

@@ -413,13 +413,13 @@ class App:
                 self.toggles[name] = box
             self._show_toggles(config_toggles(cfg))
             self.gain_task = gui.add_dropdown("Gains of", options=GAIN_TASKS, initial_value="gaze")
-            self.gain_task.on_update(lambda _: self._show_gains())
+            self.gain_task.on_update(_on_event_loop(lambda _: self._show_gains()))
             (klo, khi), (zlo, zhi), (wlo, whi) = gain_ranges("gaze")  # the first shown; per task: _show_gains
             self.k_slider = gui.add_slider("Stiffness k [1/s²]", min=klo, max=khi, step=0.5, initial_value=20.0)
             self.zeta_slider = gui.add_slider("Damping ratio ζ", min=zlo, max=zhi, step=0.05, initial_value=1.0)
             self.w_slider = gui.add_slider("Weight w", min=wlo, max=whi, step=1.0, initial_value=100.0)
             for s in (self.k_slider, self.zeta_slider, self.w_slider):
-                s.on_update(self._on_gain)
+                s.on_update(_on_event_loop(self._on_gain))
         with gui.add_folder("Push the robot"):
             self.push_dir = gui.add_dropdown("Direction", options=("left", "right", "forward", "backward"),
                                              initial_value="left")
@@ -580,7 +580,13 @@ class App:
         if task not in GAIN_TASKS:  # a bad value from a client
             self.gain_task.value = "gaze"
             return
-        raw = (self.k_slider.value, self.zeta_slider.value, self.w_slider.value)
+        sliders = (self.k_slider, self.zeta_slider, self.w_slider)
+        raw = tuple(s.value for s in sliders)
+        if event is not None and task in self._gains:
+            # Only the slider the client moved: the other two as this task has them. Moved right
+            # after a "Gains of" choice, before the sliders show that task, the other two still
+            # held the previous task's values, which became this task's.
+            raw = tuple(s.value if s is event.target else g for s, g in zip(sliders, self._gains[task]))
         gains = clamp_gains(raw, task)
         if gains is None:
             self._show_gains()  # NaN or garbage from a client: every tab shows the valid values again
