@@ -74,6 +74,11 @@ BAD_INPUTS = [
      "model_error.joint: unknown joint 'FOO'"),
     (["--headless", "--scenario", "hand_pbvs_model_error", "--set", "hand.hand=left_foot", "--out", "{tmp}/o"],
      "hand.hand: robot jvrc1 has no hand 'left_foot'"),
+    # in a section switched off too: a saved config must not carry them to a run that turns it on
+    (["--headless", "--scenario", "gaze", "--set", "model_error.joint=FOO", "--out", "{tmp}/o"],
+     "model_error.joint: unknown joint 'FOO'"),
+    (["--headless", "--scenario", "gaze", "--set", "hand.hand=left_foot", "--out", "{tmp}/o"],
+     "hand.hand: robot jvrc1 has no hand 'left_foot'"),
     (["--headless", "--config", "{tmp}/gazee.yaml", "--out", "{tmp}/o"], "scenario: unknown scenario 'gazee'"),
     (["--headless", "--set", "initial_posture=[{joint: FOO, angle_rad: 0.0}]", "--out", "{tmp}/o"],
      "initial_posture[0].joint: unknown joint 'FOO'"),

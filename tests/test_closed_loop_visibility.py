@@ -70,13 +70,14 @@ def test_gaze_occlusion_without_a_target_runs_and_fails_on_its_task():
 
 
 def test_self_collision_pairs_stay_apart():
-    s = run_scenario("self_collision", "torque", 6.0)
+    s = run_scenario("self_collision", "torque", 7.0)
     assert s["complete"] and not s["fell"] and s["qp_failures"] == 0
+    assert s["success"]["passed"], s["success"]  # the arm at the body, the second goal reached
     c = s["constraints"]["self_collision"]
     assert c["min_distance_m"] >= c["safety_distance_m"] - 1e-3
     assert c["active_fraction"] > 0.1
     # The hand holds its start pose until the first goal's time (0.5 s): the goal applied from
     # t = 0 yanked the arm in the first ticks, and the feet slipped 4.7 mm.
     assert s["max_foot_slip_m"] < 0.002
-    unconstrained = run_scenario("self_collision", "torque", 6.0, "controller.self_collision.enabled=false")
+    unconstrained = run_scenario("self_collision", "torque", 7.0, "controller.self_collision.enabled=false")
     assert unconstrained["constraints"]["self_collision"]["min_distance_m"] < 0.0  # the goal IS inside

@@ -85,8 +85,9 @@ def test_hand_pbvs_reaches_each_goal_despite_model_error():
     assert h["model_error_rad"] == 0.5 and h["pose_source"] == "vision"
     assert len(h["time_to_converge_s"]) == 4        # first goal + 3 moves
     for tc in h["time_to_converge_s"]:
-        assert tc is not None and tc < 5.0          # < 1 cm and < 0.03 rad within 5 s
+        assert tc is not None and tc < 3.0          # < 1 cm and < 0.03 rad within 3 s
     assert h["final_error"]["position_m"] < 0.01 and h["final_error"]["rotation_rad"] < 0.03
+    assert s["success"]["passed"], s["success"]  # every goal judged, the last one too
 
 
 def test_before_its_first_goal_the_hand_holds_where_it_is_seen():

@@ -499,3 +499,19 @@ def test_the_processed_urdf_file_is_checked_not_trusted(tmp_path, monkeypatch):
     (blocked / f"vsdemo-urdf-{os.getuid()}").write_text("not a folder")
     private = _write_once("robot", "<robot/>")
     assert private.read_text() == "<robot/>" and private.parent.parent == blocked
+
+
+def test_a_marker_on_another_link_than_its_hand_is_refused(tmp_path, monkeypatch):
+    """The PBVS task takes its pose from the marker's link and its Jacobian from the hand's: a
+    robot config putting them on two links would servo one with the other's terms."""
+    from vsdemo import config
+
+    (tmp_path / "robots").mkdir()
+    text = (config.CONFIG_DIR / "robots" / "jvrc1.yaml").read_text()
+    assert "    parent_link: R_WRIST_Y_S\n" in text
+    (tmp_path / "robots" / "jvrc1.yaml").write_text(text.replace("    parent_link: R_WRIST_Y_S\n",
+                                                                 "    parent_link: R_ELBOW_P_S\n"))
+    monkeypatch.setattr(config, "CONFIG_DIR", tmp_path)
+    with pytest.raises(ConfigError, match=r"^robots/jvrc1\.markers\.right_hand\.parent_link: must be the hand's "
+                                          r"link 'R_WRIST_Y_S' \(hands\.right_hand\), got 'R_ELBOW_P_S'$"):
+        config.load_robot_config("jvrc1")

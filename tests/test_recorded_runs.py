@@ -268,6 +268,27 @@ def test_a_scenario_with_its_task_or_constraint_off_fails_and_says_so():
         "hand: the task was off (hand.enabled: false), its criteria cannot be met"]
 
 
+def test_self_collision_fails_when_the_arm_never_nears_the_body_or_misses_its_reachable_goal():
+    """The first goal is inside the torso (unreachable on purpose: not judged); the arm must come
+    within the dampers' interactive distance (a hand task too weak passed without), and the
+    second goal must be reached as the hand scenario's are."""
+    from vsdemo.scenarios import SelfCollisionScenario
+
+    def failures(min_distance_m, times):
+        return SelfCollisionScenario.success_failures({
+            "scenario": "self_collision", "fell": False, "qp_failures": 0, "sim_time_s": 7.0, "complete": True,
+            "tasks": {"hand": {"enabled": True, "time_to_converge_s": times, "goal_times_s": [0.5, 3.0]}},
+            "constraints": {"self_collision": {"enabled": True, "max_violation_m": 0.0, "min_distance_m": min_distance_m,
+                                               "interactive_distance_m": 0.06}}})
+
+    assert failures(0.02, [None, 1.96]) == []
+    assert failures(0.13, [None, 1.96]) == [
+        "self-collision: no pair came within the interactive distance (0.06 m; closest 0.130 m): the arm never "
+        "neared the body, nothing was avoided"]
+    assert failures(0.02, [None, None]) == ["hand goal 1: never converged (in the 4.00 s until the end)"]
+    assert failures(0.02, [None, 3.2]) == ["hand goal 1: converged in 3.20 s (> 3.0 s)"]
+
+
 def test_a_standing_run_that_sways_or_slips_fails():
     """stand's own criteria: a CoM support margin under 2 cm, more than 5 mm of foot slip or a QP
     failure fails the run; a scenario that moves on purpose is not held to the margin."""

@@ -612,7 +612,12 @@ def load_robot_config(name: str) -> RobotConfig:
     if name not in known:  # a name, not a path
         raise ConfigError(f"unknown robot {name!r}; choose one of: {', '.join(known)}")
     path = CONFIG_DIR / "robots" / f"{name}.yaml"
-    return build(RobotConfig, read_yaml(path), f"robots/{name}.")
+    cfg = build(RobotConfig, read_yaml(path), f"robots/{name}.")
+    for hand, marker in cfg.markers.items():  # the PBVS task measures the marker's link, servoes the hand's
+        if hand in cfg.hands and marker.parent_link != cfg.hands[hand]:
+            raise ConfigError(f"robots/{name}.markers.{hand}.parent_link: must be the hand's link "
+                              f"{cfg.hands[hand]!r} (hands.{hand}), got {marker.parent_link!r}")
+    return cfg
 
 
 def to_plain(obj: Any) -> Any:

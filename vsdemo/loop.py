@@ -61,17 +61,18 @@ def hand_goal_pose(position_m, rpy_rad) -> pin.SE3:
 
 
 def check_against_robot(cfg: RunConfig, robot: Robot) -> None:
-    """The config's fields that name a part of the robot: ConfigError (one line) for a part it lacks."""
-    if cfg.model_error.enabled and cfg.model_error.joint not in robot.joint_names:
+    """The config's fields that name a part of the robot: ConfigError (one line) for a part it
+    lacks. Checked whether or not their section is on: a saved config must not carry a name that
+    fails only once its section is switched on (e.g. by the UI's box)."""
+    if cfg.model_error.joint not in robot.joint_names:
         raise ConfigError(f"model_error.joint: unknown joint {cfg.model_error.joint!r}")
     for i, j in enumerate(cfg.initial_posture):
         if j.joint not in robot.joint_names:
             raise ConfigError(f"initial_posture[{i}].joint: unknown joint {j.joint!r}")
-    if cfg.hand.enabled:
-        if cfg.hand.hand not in robot.hand_frame_ids:
-            raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {cfg.hand.hand!r}")
-        if cfg.camera.enabled and cfg.hand.pose_source == "vision" and cfg.hand.hand not in robot.cfg.markers:
-            raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
+    if cfg.hand.hand not in robot.hand_frame_ids:
+        raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {cfg.hand.hand!r}")
+    if cfg.hand.enabled and cfg.camera.enabled and cfg.hand.pose_source == "vision" and cfg.hand.hand not in robot.cfg.markers:
+        raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
 
 
 class ClosedLoop:

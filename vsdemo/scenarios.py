@@ -130,17 +130,18 @@ class Scenario:
         return window_s < cls.max_time_to_converge_s + CONVERGED_HOLD_S
 
     @classmethod
-    def slow_convergences(cls, summary: dict, task: str, event: str) -> list[str]:
-        """A failure per target/goal move the task took longer than max_time_to_converge_s after;
-        the last move, when the run ends too soon after it to tell (not converged, and less than
-        that time and the hold left), is said not shown (a run shortened with --duration)."""
+    def slow_convergences(cls, summary: dict, task: str, event: str, first: int = 0) -> list[str]:
+        """A failure per target/goal move (from the ``first``) the task took longer than
+        max_time_to_converge_s after; the last move, when the run ends too soon after it to tell
+        (not converged, and less than that time and the hold left), is said not shown (a run
+        shortened with --duration)."""
         limit = cls.max_time_to_converge_s
         metrics = summary["tasks"][task]
         if not metrics.get("enabled", True):
             return cls.task_off(task)
         times, events = metrics["time_to_converge_s"], metrics[f"{event}_times_s"]
         failures = []
-        for i, (tc, t_event) in enumerate(zip(times, events)):
+        for i, (tc, t_event) in list(enumerate(zip(times, events)))[first:]:
             window_s = (events[i + 1] if i + 1 < len(events) else summary["sim_time_s"]) - t_event
             if tc is None and i == len(times) - 1 and cls.too_soon_to_tell(window_s):
                 failures.append(NotShown(f"{task} {event} {i}: convergence not shown: the run ends {window_s:.2f} s "
@@ -442,7 +443,9 @@ class HandScenario(Scenario):
     """PBVS of the hand to goal frames moved over time (Fig. 4 style); the true hand pose
     (simulator) against the goal is what is measured."""
 
-    max_time_to_converge_s = 5.0
+    # hand_pbvs_model_error converges in 1.6-2.0 s and its goals are 4 s apart: with this and
+    # CONVERGED_HOLD_S within 4 s its last goal is judged too (at 5 s a full-length run never was)
+    max_time_to_converge_s = 3.0
 
     def row(self) -> dict:
         loop = self.loop
@@ -562,6 +565,7 @@ class SelfCollisionScenario(HandScenario):
             "min_distance_m": float(np.min(d)),
             "min_distance_per_pair_m": [float(x) for x in np.min(d, axis=0)],
             "safety_distance_m": sc.safety_distance_m,
+            "interactive_distance_m": sc.interactive_distance_m,
             "max_violation_m": float(max(0.0, sc.safety_distance_m - np.min(d))),
             "active_fraction": float(np.mean(log["constraints.self_collision.active"])),
         }
@@ -569,14 +573,22 @@ class SelfCollisionScenario(HandScenario):
 
     @classmethod
     def success_failures(cls, summary: dict) -> list[str]:
-        failures = cls.balance_failures(summary)  # the goal is unreachable on purpose
+        """Balance; no pair past its safety distance; the arm brought within the dampers'
+        interactive distance (else nothing was avoided: a hand task too weak or slow passed); the
+        goals after the first (inside the torso, unreachable on purpose) reached as in the hand
+        scenario."""
+        failures = cls.balance_failures(summary)
         c = summary["constraints"]["self_collision"]
         if c["max_violation_m"] > 1e-3:
             off = "" if c["enabled"] else cls.constraint_off("controller.self_collision.enabled")
             failures.append(f"self-collision: a pair came {c['max_violation_m'] * 1000:.1f} mm past its safety distance{off}")
         if not summary["tasks"]["hand"].get("enabled", True):
-            failures += cls.task_off("hand")  # nothing pulls the arm toward the body
-        return failures + cls.script_after_the_end(summary, "hand", "goal")
+            return failures + cls.task_off("hand")  # nothing pulls the arm toward the body
+        d_i = c.get("interactive_distance_m")  # (not in summaries written before it was)
+        if d_i is not None and c["min_distance_m"] > d_i:
+            failures.append(f"self-collision: no pair came within the interactive distance ({d_i:g} m; closest "
+                            f"{c['min_distance_m']:.3f} m): the arm never neared the body, nothing was avoided")
+        return failures + cls.slow_convergences(summary, "hand", "goal", first=1)
 
 
 SCENARIOS: dict[str, type[Scenario]] = {

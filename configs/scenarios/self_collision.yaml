@@ -5,7 +5,7 @@
 # goal is a world point, and no task holds the chest.
 # The hand task here uses the model's forward kinematics (no camera needed).
 scenario: self_collision
-duration_s: 6.0
+duration_s: 7.0
 hand:
   enabled: true
   pose_source: model
