@@ -52,6 +52,27 @@ def test_each_scenario_produces_every_output(tmp_path, scenario):
         assert (out / figure).stat().st_size > 10_000, figure
 
 
+def test_every_scenario_records_each_part_its_config_has_on():
+    from vsdemo.scenarios import unrecorded_parts
+
+    for scenario in available_scenarios():
+        assert unrecorded_parts(load_run_config(scenario)) == [], scenario
+
+
+def test_a_part_switched_on_where_its_scenario_does_not_record_it_is_said(tmp_path):
+    """The gaze on in stand (--set, or a --config of a gaze run): it acts, unrecorded, and the run
+    says so: a warning line and the summary's not_recorded."""
+    out = tmp_path / "stand"
+    r = app("--headless", "--scenario", "stand", "--duration", "0.2", "--out", str(out), "--quiet", *LIGHT,
+            "--set", "camera.enabled=true", "--set", "target.enabled=true", "--set", "gaze.enabled=true")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.splitlines() == [
+        "warning: gaze is on, but scenario stand does not record it: it acts on the robot with no log columns, "
+        "metrics, figure or criterion (recorded by: fov, gaze, gaze_occlusion)"]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["not_recorded"] == ["gaze"] and s["tasks"] == {}
+
+
 @pytest.mark.parametrize("scenario,duration,command", [
     ("stand", 10.0, "torque"), ("gaze", 10.0, "torque"), ("hand_pbvs_model_error", 16.0, "position"),
 ])

@@ -169,6 +169,10 @@ def main(argv: list[str] | None = None) -> int:
 
             robot = load_robot(cfg.robot)
             check_against_robot(cfg, robot)  # before the output folder exists: bad input writes nothing
+            from .scenarios import unrecorded_parts, unrecorded_warning
+
+            for part in unrecorded_parts(cfg):
+                print(unrecorded_warning(cfg, part), file=sys.stderr)
             out = prepare_output_dir(args.out, args.overwrite)
             try:
                 summary = run_headless(cfg, out, show_progress=not args.quiet, video=args.video, robot=robot)

@@ -22,7 +22,7 @@ from .config import ConfigError, RunConfig, load_run_config
 from .loop import ClosedLoop
 from .record import Recorder, balance_metrics, write_config, write_json_atomic
 from .robot import Robot
-from .scenarios import make_scenario, scenario_class, verdict
+from .scenarios import make_scenario, scenario_class, unrecorded_parts, verdict
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # end a headless run cleanly at the next tick
 
@@ -91,6 +91,9 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
         summary.update(balance_metrics(log))
         summary.update(camera_metrics(cfg, log))
         summary.update(scenario_class(cfg).metrics(log, cfg))
+    unrecorded = unrecorded_parts(cfg)
+    if unrecorded:
+        summary["not_recorded"] = unrecorded
     summary["final_joint_angles_rad"] = run.get("final_joint_angles_rad", {})
     return summary
 

@@ -26,6 +26,8 @@
                                lockstep 30 or 35 ms, the 5 ms ticks since the previous frame)
     tasks.<task>.*      per-task metrics (added by the visual tasks)
     constraints.<name>.* per-constraint metrics (added by the visibility constraints)
+    not_recorded        [str]  parts on in the config that its scenario does not record (no
+                               metrics, columns or figure): scenarios.unrecorded_parts (when any)
     success             {passed: bool, failures: [str], not_shown: [str]}: the scenario's own success
                                criteria; not_shown: those the run cannot show (too short after a
                                move): neither met nor failed, so not passed either

@@ -86,7 +86,14 @@ def figure_title(cfg: RunConfig, what: str, figure: int) -> str:
 
 
 class Scenario:
-    """Balance only: the base of every scenario (a push, if configured, is applied by the loop)."""
+    """Balance only: the base of every scenario (a push, if configured, is applied by the loop).
+
+    ``records``: the parts (of :data:`PARTS`) whose log columns, metrics and figures this
+    scenario writes, whether or not the config has them on (off, their criteria fail: the
+    scenario is about them). A part switched on in a scenario that does not record it (``--set``,
+    a ``--config`` of another scenario's run) still acts, unrecorded: :func:`unrecorded_parts`."""
+
+    records: frozenset[str] = frozenset()
 
     def __init__(self, loop: ClosedLoop):
         self.loop = loop
@@ -213,6 +220,7 @@ class PushScenario(Scenario):
 class GazeScenario(Scenario):
     """IBVS gaze on the scripted target (Fig. 2 style)."""
 
+    records = frozenset({"gaze"})
     max_time_to_converge_s = 3.0
 
     def row(self) -> dict:
@@ -281,6 +289,8 @@ class VisibilityScenario(GazeScenario):
     occlusion by the wall. Measured on the TRUE projection, so a feature that left the image or
     a wall point that entered it counts even if the controller did not see it; computed whether
     or not the constraints are enabled (to compare on and off)."""
+
+    records = frozenset({"gaze", "fov", "occlusion"})
 
     def row(self) -> dict:
         row = super().row()
@@ -443,6 +453,7 @@ class HandScenario(Scenario):
     """PBVS of the hand to goal frames moved over time (Fig. 4 style); the true hand pose
     (simulator) against the goal is what is measured."""
 
+    records = frozenset({"hand", "gaze on the hand"})
     # hand_pbvs_model_error converges in 1.6-2.0 s and its goals are 4 s apart: with this and
     # CONVERGED_HOLD_S within 4 s its last goal is judged too (at 5 s a full-length run never was)
     max_time_to_converge_s = 3.0
@@ -600,6 +611,30 @@ SCENARIOS: dict[str, type[Scenario]] = {
     "hand_pbvs_model_error": HandScenario,
     "self_collision": SelfCollisionScenario,
 }
+
+
+# The parts a scenario may record (Scenario.records), each with when a config has it on.
+PARTS = {
+    "gaze": lambda cfg: cfg.gaze.enabled and not (cfg.hand.enabled and cfg.hand.gaze_on_hand),
+    "gaze on the hand": lambda cfg: cfg.gaze.enabled and cfg.hand.enabled and cfg.hand.gaze_on_hand,
+    "hand": lambda cfg: cfg.hand.enabled,
+    "fov": lambda cfg: cfg.fov.enabled,
+    "occlusion": lambda cfg: cfg.occlusion.enabled,
+}
+
+
+def unrecorded_parts(cfg: RunConfig) -> list[str]:
+    """The parts on in ``cfg`` that its scenario does not record: they act on the robot, but have
+    no log columns, metrics, figure or criterion in the run."""
+    records = scenario_class(cfg).records
+    return [name for name, on in PARTS.items() if on(cfg) and name not in records]
+
+
+def unrecorded_warning(cfg: RunConfig, part: str) -> str:
+    """One line on a part that runs unrecorded, naming the scenarios that record it."""
+    recording = ", ".join(sorted(name for name, cls in SCENARIOS.items() if part in cls.records))
+    return (f"warning: {part} is on, but scenario {cfg.scenario} does not record it: it acts on the robot "
+            f"with no log columns, metrics, figure or criterion (recorded by: {recording})")
 
 
 def scenario_class(cfg: RunConfig) -> type[Scenario]:
