@@ -83,6 +83,8 @@ BAD_INPUTS = [
     (["--headless", "--set", "initial_posture=[{joint: FOO, angle_rad: 0.0}]", "--out", "{tmp}/o"],
      "initial_posture[0].joint: unknown joint 'FOO'"),
     (["--host", "", "--port", "0"], "--host: an empty address (this machine only: --host 127.0.0.1)"),
+    (["--host", "999.1.1.1", "--port", "8100"],  # the address to change, not the port
+     "cannot serve the UI on 999.1.1.1:8100: the address is not one of this machine's (--host, e.g. 127.0.0.1)"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]

@@ -3,6 +3,7 @@ server, run until Ctrl-C (exit 0)."""
 
 from __future__ import annotations
 
+import errno
 import signal
 import socket
 import sys
@@ -17,20 +18,34 @@ if TYPE_CHECKING:
     from .viser_app import App
 
 
-def port_available(host: str, port: int) -> bool:
-    """True if (host, port) can be bound now (viser would silently take the next port)."""
+PORT_IN_USE = "the port is in use; choose another with --port"
+NOT_THIS_MACHINE = "the address is not one of this machine's (--host, e.g. 127.0.0.1)"
+
+
+def why_not_bindable(host: str, port: int) -> str | None:
+    """Why (host, port) cannot be bound now, or None if it can (viser would silently take the
+    next port): the port in use, or an address that is not this machine's (--host)."""
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except socket.gaierror:
-        return False
+        return NOT_THIS_MACHINE
     for family, socktype, proto, _, addr in infos:
         with socket.socket(family, socktype, proto) as s:
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
                 s.bind(addr)
-            except OSError:
-                return False
-    return True
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    return PORT_IN_USE
+                if exc.errno == errno.EADDRNOTAVAIL:
+                    return NOT_THIS_MACHINE
+                return f"{exc.strerror or exc}"
+    return None
+
+
+def port_available(host: str, port: int) -> bool:
+    """True if (host, port) can be bound now."""
+    return why_not_bindable(host, port) is None
 
 
 def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
@@ -45,9 +60,9 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
     if not 0 < port < 65536:
         print(f"error: --port must be in 1..65535, got {port}", file=sys.stderr)
         return 2
-    if not port_available(host, port):
-        print(f"error: cannot serve the UI on {host}:{port}: the port is in use (or the address is "
-              "not this machine's); choose another with --port", file=sys.stderr)
+    problem = why_not_bindable(host, port)
+    if problem is not None:
+        print(f"error: cannot serve the UI on {host}:{port}: {problem}", file=sys.stderr)
         return 2
     # Imported only now: a port in use must give its one line before PyBullet prints its banner.
     import viser
@@ -67,8 +82,7 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
         sim.start()  # the process backend lowers this thread's priority: see ProcessBackend.start
         server = viser.ViserServer(host=host, port=port, verbose=False)
         if server.get_port() != port:  # lost a race for the port
-            print(f"error: cannot serve the UI on {host}:{port}: the port is in use; choose another "
-                  "with --port", file=sys.stderr)
+            print(f"error: cannot serve the UI on {host}:{port}: {PORT_IN_USE}", file=sys.stderr)
             return 2
         app = App(server, sim, cfg, runs_dir)
         app.start()
