@@ -50,6 +50,20 @@ def test_plots_write_png_of_expected_size(tmp_path, log, which):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temp file left
 
 
+def test_the_balance_plot_marks_a_fall(tmp_path, log, monkeypatch):
+    import vsdemo.plots as plots
+
+    drawn = []
+    finish = plots._finish
+    monkeypatch.setattr(plots, "_finish", lambda fig, axes, path: (drawn.append(axes), finish(fig, axes, path)))
+    fell = log["t"] >= 2.47
+    plot_balance({**log, "truth.fell": fell}, tmp_path / "fell.png", push_times_s=[2.0])
+    plot_balance({**log, "truth.fell": np.zeros_like(fell)}, tmp_path / "stood.png", push_times_s=[2.0])
+    labels = [[line.get_label() for line in ax.get_lines()] for ax in drawn[0]]
+    assert all("fell at 2.47 s" in ax_labels and "push" in ax_labels for ax_labels in labels), labels
+    assert not any("fell" in line.get_label() for ax in drawn[1] for line in ax.get_lines())
+
+
 def test_visibility_plot_draws_the_feature_closest_to_leaving_and_the_wall_point_closest_to_entering(
         tmp_path, monkeypatch):
     import vsdemo.plots as plots

@@ -110,7 +110,7 @@ def plot_pose_error(log: dict, goal_times_s: list[float], path: Path,
 def plot_balance(log: dict, path: Path, title: str = "Balance", push_times_s: list[float] = ()) -> None:
     """True CoM displacement from its first sample ('com_true_m', x y z [mm]) and the total
     vertical contact force (sum of 'forces_N'[:, 2::3], [N]) on two stacked axes; a push's start
-    marked on both."""
+    marked on both, and a fall ('truth.fell', its first tick) in black."""
     t, com = _time(log), _column(log, "com_true_m", 3)
     forces = _column(log, "forces_N")
     if forces.ndim != 2 or forces.shape[1] % 3:
@@ -122,8 +122,11 @@ def plot_balance(log: dict, path: Path, title: str = "Balance", push_times_s: li
     ax_f.plot(t, forces[:, 2::3].sum(axis=1), color="tab:purple", label="total $f_z$")
     ax_c.set_ylabel("CoM - start [mm]")
     ax_f.set_ylabel("vertical force [N]")
+    fell = np.flatnonzero(np.asarray(log.get("truth.fell", ()), dtype=bool))
     for ax in (ax_c, ax_f):
         _mark_times(ax, push_times_s, "push", t)
+        if fell.size:
+            ax.axvline(t[fell[0]], color="black", linewidth=1.5, label=f"fell at {t[fell[0]]:.2f} s")
     ax_c.set_title(title)
     _finish(fig, [ax_c, ax_f], path)
 
