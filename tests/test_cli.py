@@ -449,3 +449,12 @@ def test_progress_is_a_rewritten_line_on_a_terminal_and_lines_in_a_file():
         text = stream.getvalue()
         assert "10.00/10.00 s sim  RTF 5.00" in text and text.endswith("\n")
         assert (text.count("\r"), text.count("\n")) == ((2, 1) if rewritten else (0, 2)), repr(text)
+
+
+def test_report_of_a_folder_with_a_summary_but_no_log_says_what_it_needs(tmp_path, capsys):
+    from vsdemo.cli import main
+
+    (tmp_path / "summary.json").write_text('{"fell": false}')
+    assert main(["report", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (f"error: {tmp_path}: no log/ to recompute the summary from "
+                                               "(report needs the run's log/ and config.yaml)")

@@ -92,6 +92,10 @@ def _results_command(argv: list[str]) -> int:
         print(f"error: {usage}", file=sys.stderr)
         return EXIT_USAGE
     for d in dirs:
+        if command == "report" and not (Path(d) / "log").is_dir() and (Path(d) / "summary.json").is_file():
+            print(f"error: {d}: no log/ to recompute the summary from (report needs the run's log/ and "
+                  "config.yaml)", file=sys.stderr)
+            return EXIT_USAGE
         if not (Path(d) / "summary.json").is_file():
             if not (Path(d) / "log").is_dir():
                 print(f"error: {d}: not a recorded run (no summary.json or log/)", file=sys.stderr)
