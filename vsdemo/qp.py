@@ -32,8 +32,10 @@ class Objective:
     """``weight/2 ‖J x[cols] − r‖²``. ``identity``: J is the identity on ``cols`` (a regularizer,
     the posture task), so H gets ``weight`` on its diagonal and no product is formed.
 
-    Tasks keep one Objective and refresh its arrays and weight in place every tick: it holds
-    the values of the last ``objective()`` call only (copy them to keep them)."""
+    Tasks keep one Objective and refresh it every tick, its arrays rewritten in place or its J and
+    r bound to this tick's arrays (which may be :class:`vsdemo.state.RobotState`'s own, rewritten
+    at its next update): it holds the values of the last ``objective()`` call only (copy them to
+    keep them)."""
 
     name: str
     J: np.ndarray

@@ -3,7 +3,9 @@
 Frame quantities (Jacobian, twist, drifts) are computed on first use and cached until the next
 :meth:`RobotState.update`: the camera frame's Jacobian and drift serve the gaze task and every
 image-bound row, each foot's Jacobian the contact rows, at one pinocchio call per tick each.
-Cached arrays are read-only (a caller writing into one would corrupt the others' terms).
+Cached arrays are read-only (a caller writing into one would corrupt the others' terms). What
+``placement`` returns, and ``M``, ``h``, ``com*`` and ``J_com``, are rewritten in place by the
+next update: copy what must outlive the tick (``pin.SE3(T)``, ``a.copy()``).
 
 Conventions (pinocchio's): v = [base linear, base angular (both in the BASE frame), joints].
 A frame's Jacobian in the LOCAL frame maps v to the frame's twist [v; w] in its own frame; in

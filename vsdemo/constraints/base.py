@@ -38,6 +38,7 @@ def damper_reach(safety, interactive):
 def damper_ratio(distance: float, safety: float, interactive: float) -> float:
     """(d − d_s)/(d_i − d_s) of a velocity damper (eq. 30's avoidance function, divided by ξ):
     DAMPER_REACH where it starts to act, 1 at the interactive distance, 0 at the safety one,
-    negative past it (pushing back), and clipped at −1 so that however deep, at most ξ of
-    recession is asked in one step."""
+    negative past it (pushing back), and clipped at −1 so that however deep, the push back asks
+    at most one ξ, in the caller's units (image bounds: ξ + ξ_off per step; self-collision: ξ
+    of separation speed). The joint-limit dampers do not clip their ratio (joint_limits.py)."""
     return max((distance - safety) / (interactive - safety), -1.0)

@@ -12,7 +12,7 @@ A target in the world is assumed static between ticks (its motion is not known t
 controller). A point fixed on the robot (``point_frame_id``: eye-to-hand, the head camera on the
 hand, Sec. II-B "Jp changes accordingly") moves with the joints too: with u = ᶜR_w ṗ its world
 velocity in camera axes, it moves in the camera frame as a static point seen by a camera of twist
-[v − u; ω], so eq. 7-8 hold with the relative Jacobian and drift
+[v − u; ω] (ω the camera's), so eq. 7-8 hold with the relative Jacobian and drift
 
     Jp → Jp − [ᶜR_w J_point; 0],      J̇p q̇ → J̇p q̇ + [ω × u − ᶜR_w J̇_point q̇; 0]
 
@@ -67,10 +67,12 @@ class ImagePointTask(VisualTask):
     def terms(self, state: RobotState) -> tuple[np.ndarray, np.ndarray]:
         f = self.feature
         cam = self.camera_frame_id
-        Jp = state.jacobian(cam, LOCAL)           # cached per tick (state.py)
-        v_camera = state.twist(cam, LOCAL)        # = Jp q̇
-        a_camera = state.spatial_drift(cam, LOCAL)
-        if self.point_frame_id is not None:       # the relative motion of the module docstring
+        # The camera's motion relative to the point, as eq. 7-8 take it: for a static target the
+        # camera's own LOCAL Jacobian, twist and spatial drift (cached per tick, state.py)
+        J_rel = state.jacobian(cam, LOCAL)
+        v_rel = state.twist(cam, LOCAL)           # = J_rel q̇
+        a_rel = state.spatial_drift(cam, LOCAL)
+        if self.point_frame_id is not None:       # a point on the robot: the module docstring's
             # The point's world velocity and classical acceleration in camera axes, from its frame's
             # LOCAL Jacobian, twist [v; ω] and spatial drift a (cached: the PBVS task's own):
             # ᶜR_w ṗ = ᶜR_p v, ᶜR_w J̇_point q̇ = ᶜR_p (a_lin + ω × v).
@@ -79,13 +81,12 @@ class ImagePointTask(VisualTask):
             nu, a = state.twist(p, LOCAL), state.spatial_drift(p, LOCAL)
             u = R_camera_point @ nu[:3]
             a_point = R_camera_point @ (a[:3] + pin.skew(nu[3:]) @ nu[:3])  # (pin.skew: np.cross ~15 µs)
-            Jp = Jp.copy()
-            Jp[:3] -= R_camera_point @ state.jacobian(p, LOCAL)[:3]
-            v_camera = v_camera.copy()
-            v_camera[:3] -= u
-            a_camera = a_camera.copy()
-            a_camera[:3] += pin.skew(v_camera[3:]) @ u - a_point
-        Le, e_dot, drift = point_acceleration_terms(f.x, f.y, f.Z, v_camera, a_camera, self.use_Le_dot)
+            J_rel = J_rel.copy()
+            J_rel[:3] -= R_camera_point @ state.jacobian(p, LOCAL)[:3]
+            v_rel = v_rel.copy()
+            v_rel[:3] -= u
+            a_rel = a_rel.copy()
+            a_rel[:3] += pin.skew(v_rel[3:]) @ u - a_point  # ω × u: ω the camera's (v_rel's angular part)
+        Le, e_dot, drift = point_acceleration_terms(f.x, f.y, f.Z, v_rel, a_rel, self.use_Le_dot)
         acc = tracking_acceleration(self.kp, self.kd, 0.0, self.error(), 0.0, e_dot)
-        return Le @ Jp, acc - drift
-
+        return Le @ J_rel, acc - drift

@@ -1,14 +1,18 @@
 """PBVS pose task (eq. 14 with the pose features of eq. 20-22 and theta-u): body p (the right
 wrist) servoes its pose relative to a goal frame d to the identity.
 
-Feature e = [ᵈt_p; θu(ᵈR_p)] (6), from a MEASURED relative pose ᵈT_p (eye-to-hand: the hand
-marker seen by the head camera, composed with the goal pose in the camera frame). Twist of p:
-[v; ω] in p's LOCAL frame, so ė = Le Jp q̇ with Le = [[ᵈR_p, 0], [0, L_θu]] (vsdemo.features)
-and Jp the LOCAL frame Jacobian of p. The drift is Le J̇p q̇ + L̇e Jp q̇ with J̇p q̇ pinocchio's
-spatial drift in the LOCAL frame. The goal is treated as fixed between ticks.
+Feature e = [ᵈt_p; θu(ᵈR_p)] (6), from a MEASURED relative pose ᵈT_p = ʷT_d⁻¹ · ʷT_c · ᶜT_p
+(eye-to-hand: ᶜT_p the hand marker's pose seen by the head camera, ʷT_c the camera's pose in the
+controller's model, ʷT_d the goal, a known world pose; vsdemo.loop). Twist of p: [v; ω] in p's
+LOCAL frame, so ė = Le Jp q̇ with Le = [[ᵈR_p, 0], [0, L_θu]] (vsdemo.features) and Jp the LOCAL
+frame Jacobian of p. The drift is Le J̇p q̇ + L̇e Jp q̇ with J̇p q̇ pinocchio's spatial drift in
+the LOCAL frame; L̇e's translation block is +ᵈR_p[ω]×, eq. 22's −[ω]×ᵈR_p in the paper's own
+convention (vsdemo.features says why). The goal is treated as fixed between ticks.
 
 With a modelling error (paper IV-B), Jp and J̇p q̇ come from the controller's (wrong) model, while
-e and Le come from the visual measurement: the closed loop on e still converges.
+e and Le come from the visual measurement: the closed loop on e still converges. ʷT_c comes from
+the model too; the scenario's error is on the arm (the shoulder pitch), off the head chain, so
+the measured pose is right, and the closed loop corrects the arm.
 
 Saturated spring (an addition to eq. 12, which is linear): the stiffness term k·e is scaled down
 to at most ``max_pull_m_s2`` in translation and ``max_pull_rad_s2`` in rotation. A goal dragged
