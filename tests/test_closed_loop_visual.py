@@ -150,3 +150,31 @@ def test_frames_that_miss_the_marker_briefly_do_not_fade_the_hand_task():
         assert not loop.monitor.fall.fell
     finally:
         loop.close()
+
+
+@pytest.mark.parametrize("pipeline", ["serial", "lockstep"])
+def test_the_frame_held_for_the_metrics_comes_with_the_target_where_it_was_rendered(pipeline):
+    """The metrics pair a frame's segmentation with the target's position when that frame was
+    rendered: now (serial), or where it was one frame ago (lockstep), not where it is now."""
+    from vsdemo.config import load_run_config
+    from vsdemo.loop import ClosedLoop
+
+    cfg = load_run_config("gaze", assignments=[
+        "duration_s=1.0", *GAZE_LIGHT, f"camera.pipeline={pipeline}",
+        "target.moves=[{t_s: 0.0, position_m: [1.14, -0.43, 0.88], duration_s: 1.0}]"])
+    loop = ClosedLoop(cfg)
+    submitted, lag_m = [], []  # the target's position at each frame rendered (lockstep: submitted)
+    try:
+        while loop.t < 0.5:
+            frames_before = getattr(loop, "_frames_submitted", 0)
+            loop.step()
+            if getattr(loop, "_frames_submitted", 0) > frames_before or (pipeline == "serial" and loop.camera_frame_this_tick):
+                submitted.append(loop.sim.target_position())  # (the target moves before the frame, in step)
+            if loop.camera_frame_this_tick:
+                held = submitted[-1] if pipeline == "serial" else submitted[-2]
+                np.testing.assert_array_equal(loop.camera_image_target_m, held)
+                lag_m.append(np.linalg.norm(held - submitted[-1]))
+    finally:
+        loop.close()
+    assert len(lag_m) >= 10
+    assert max(lag_m) == 0.0 if pipeline == "serial" else max(lag_m) > 5e-3  # (lockstep: it moved since)

@@ -103,9 +103,11 @@ class ClosedLoop:
         self.wall_time_s = 0.0
         self.camera_frame_this_tick = False
         self.camera_image_age_s = math.nan  # age of the image processed this tick (the latency)
-        # The last frame processed, with the true pose and segmentation it was rendered with: for
-        # the metrics and the display; the perception gets its pixels and depth only.
+        # The last frame processed, with the true pose and segmentation it was rendered with, and
+        # the target's true world position then (lockstep: a frame earlier than now): for the
+        # metrics and the display; the perception gets its pixels and depth only.
         self.camera_image: CameraImage | None = None
+        self.camera_image_target_m: np.ndarray | None = None
         self._build_vision()
         self.renderer = None
         if self.perception is not None and cfg.camera.pipeline == "lockstep":
@@ -258,7 +260,7 @@ class ClosedLoop:
         self._render_joint_ids = joint_ids_by_name(self.sim.client, self.sim.body, names)
         self.renderer = RenderProcess(scene_from_closed_loop(self), names, max_in_flight=2)
         self._frames_submitted = 0
-        self._pending = None            # (frame, t, T_world_camera_model, T_world_hand_model)
+        self._pending = None  # (frame, t, T_world_camera_model, T_world_hand_model, true target position)
         self._twists_since: list[np.ndarray] = []
 
     def _take_frame(self, T_world_camera_model, T_world_hand_model) -> None:
@@ -268,25 +270,29 @@ class ClosedLoop:
         if self.renderer is None:
             image = self.sim.render(self.camera, self.true_camera_placement(), self.cfg.camera.shadows)
             p.process(image.rgb, image.depth_m, self.t, T_world_camera_model, T_world_hand_model)
-            self.camera_image = image
+            self.camera_image, self.camera_image_target_m = image, self._true_target_position()
             self.camera_frame_this_tick, self.camera_image_age_s = True, 0.0
             return
         from .render_process import read_render_state
 
         q, base = read_render_state(self.sim.client, self.sim.body, self._render_joint_ids)
-        k = self._frames_submitted
-        self.renderer.submit(k, q, base, {"target": self.sim.target_position()} if self.cfg.target.enabled else None,
+        k, target = self._frames_submitted, self._true_target_position()
+        self.renderer.submit(k, q, base, {"target": target} if target is not None else None,
                              self.true_camera_placement().homogeneous)
         self._frames_submitted += 1
         previous, self._pending = self._pending, (k, self.t, pin.SE3(T_world_camera_model),
-                                                  pin.SE3(T_world_hand_model) if T_world_hand_model is not None else None)
+                                                  pin.SE3(T_world_hand_model) if T_world_hand_model is not None else None,
+                                                  target)
         if previous is not None:
-            frame, t, T_cam, T_hand = previous
+            frame, t, T_cam, T_hand, target_then = previous
             image = self.renderer.result(frame)
             p.process(image.rgb, image.depth_m, t, T_cam, T_hand, twists_since=self._twists_since)
-            self.camera_image = image
+            self.camera_image, self.camera_image_target_m = image, target_then
             self.camera_frame_this_tick, self.camera_image_age_s = True, self.t - t
         self._twists_since = []  # the twists after the frame just submitted
+
+    def _true_target_position(self) -> np.ndarray | None:
+        return self.sim.target_position() if self.cfg.target.enabled else None
 
     def _frame_due(self) -> bool:
         if self.renderer is None:

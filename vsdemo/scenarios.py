@@ -336,12 +336,13 @@ class VisibilityScenario(GazeScenario):
         return paths + [path]
 
     def _target_covered(self) -> bool:
-        """The rendered wall covers the target's true centre (segmentation of the frame used)."""
+        """The rendered wall covers the target's true centre (segmentation of the frame used, and
+        where the target was when it was rendered: lockstep's frame is a frame old)."""
         loop = self.loop
-        if not loop.cfg.target.enabled:
+        if loop.camera_image_target_m is None:
             return False
         image = loop.camera_image
-        P = points_in_camera(pin.SE3(image.T_world_camera), [loop.sim.target_position()])[0]
+        P = points_in_camera(pin.SE3(image.T_world_camera), [loop.camera_image_target_m])[0]
         if P[2] <= 0:
             return False
         column, row = (round(float(c)) for c in loop.camera.project(P))  # the pixel whose centre is nearest
