@@ -501,6 +501,25 @@ def test_the_processed_urdf_file_is_checked_not_trusted(tmp_path, monkeypatch):
     assert private.read_text() == "<robot/>" and private.parent.parent == blocked
 
 
+def test_other_versions_of_the_processed_urdf_are_removed_once_stale(tmp_path, monkeypatch):
+    """Each change of the code or a robot config makes a new version: writing one removes the
+    versions not written for a day (a version still in use is written again when it is loaded)."""
+    import os
+    import tempfile
+    import time
+
+    from vsdemo.robot import STALE_URDF_S, _write_once
+
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
+    old, recent = _write_once("robot", "<robot name='old'/>"), _write_once("robot", "<robot name='recent'/>")
+    ancient = time.time() - STALE_URDF_S - 60
+    os.utime(old, (ancient, ancient))
+    assert _write_once("robot", "<robot name='recent'/>") == recent and old.exists()  # reused: nothing written
+    new = _write_once("robot", "<robot name='new'/>")
+    assert not old.exists() and recent.exists() and new.exists()
+    assert sorted(p.name for p in new.parent.iterdir()) == sorted([recent.name, new.name])
+
+
 def test_a_marker_on_another_link_than_its_hand_is_refused(tmp_path, monkeypatch):
     """The PBVS task takes its pose from the marker's link and its Jacobian from the hand's: a
     robot config putting them on two links would servo one with the other's terms."""

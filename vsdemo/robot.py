@@ -20,6 +20,7 @@ import hashlib
 import importlib
 import os
 import tempfile
+import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -239,6 +240,12 @@ def _write_once(name: str, text: str) -> Path:
         return _write_if_different(Path(tempfile.mkdtemp(prefix="vsdemo-urdf-")), f"{name}-{digest}.urdf", text)
 
 
+# Each change of the code or of a robot config writes a new version of its processed URDF; the
+# others are removed once this old (a version still in use is simply written again: the files
+# are only read while a model loads).
+STALE_URDF_S = 86400.0
+
+
 def _write_if_different(folder: Path, name: str, text: str) -> Path:
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     path = folder / name
@@ -246,7 +253,19 @@ def _write_if_different(folder: Path, name: str, text: str) -> Path:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)
         os.replace(tmp, path)  # atomic: concurrent processes never read a half-written file
+        _remove_stale_versions(folder, path)
     return path
+
+
+def _remove_stale_versions(folder: Path, keep: Path) -> None:
+    """The URDF files of ``folder`` not written for STALE_URDF_S, but ``keep``."""
+    now = time.time()
+    for old in folder.glob("*.urdf"):
+        try:
+            if old != keep and now - old.stat().st_mtime > STALE_URDF_S:
+                old.unlink()
+        except OSError:  # removed by another process meanwhile, or not ours to remove
+            pass
 
 
 @dataclass
