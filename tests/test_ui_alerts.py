@@ -142,6 +142,7 @@ def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():
                            error=lambda: np.array([0.05, 0.0]))  # stalled at 0.05 (threshold 0.01)
     loop = SimpleNamespace(gaze=gaze, gaze_on_wrist=True, t=0.0, hand_goal=lambda t: goal[0],
                            cfg=load_run_config("hand_pbvs_model_error"), perception=SimpleNamespace(frames=1),
+                           sim=SimpleNamespace(last_push_s=-np.inf),
                            camera=SimpleNamespace(fx=300.0, fy=300.0, normalized_to_pixel=lambda x, y: (160.0, 120.0)))
     watch = ConvergenceWatch()
     states = []

@@ -360,6 +360,14 @@ def test_convergence_watch_says_not_converging_after_an_unreachable_move():
     assert watch.state(24.0, 1.01 * CONVERGED_HYSTERESIS, 1.0) != "converged"
     watch.target_at(25.0, np.zeros(3))
     assert watch.state(25.0, 1.2, 1.0) == "converging"
+    # a push on a converged gaze: the error it causes for a while is the robot recovering, not
+    # a target out of reach (the target did not move since t = 25 s)
+    for t in 30.0 + dt * np.arange(40):
+        watch.target_at(t, np.zeros(3))
+        watch.state(t, 0.5, 1.0)  # converged
+    pushed = [(watch.target_at(t, np.zeros(3), pushed_at_s=31.0), watch.state(t, 3.0 if t < 31.6 else 0.5, 1.0))[1]
+              for t in 31.0 + dt * np.arange(80)]
+    assert "not converging" not in pushed and pushed[0] == "converging" and pushed[-1] == "converged"
 
 
 def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path, monkeypatch):

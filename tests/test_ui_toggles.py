@@ -191,6 +191,9 @@ def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, mon
     plot.draw()
     assert np.isnan(plot.handle.data[1]).all()
     assert list(plot.handle.data[0]) == [5.4 - viser_app.PLOT_WINDOW_S, 5.4]  # its own window, empty
+    plot.add(Snapshot(t=7.0))  # still no sample: the empty window runs on with the sim time
+    plot.draw()
+    assert list(plot.handle.data[0]) == [7.0 - viser_app.PLOT_WINDOW_S, 7.0]
     running = app._shown_scenario  # (the module's app stays on its scenario for the other tests)
     app._update_status(Snapshot(scenario=running, status="running", toggles={"gaze": None, "hand": None}))
     assert not plot.handle.visible  # no gaze task: no gaze plot
@@ -341,3 +344,33 @@ def test_the_page_says_where_record_saves():
         assert "under /data/my-runs/ as a headless run" in app.instructions.content
     finally:
         server.stop()
+
+
+def test_the_gizmo_stays_where_the_user_put_the_target_when_older_snapshots_still_play_the_script(app):
+    """Play script: the gizmo follows the scripted target. Bring the marker back (or Reset) while
+    it plays: snapshots the loop took before the command still show the script's target, and must
+    not pull the gizmo back there (it was left beside the wall, and a drag then threw the target
+    out of view)."""
+    app, _ = app
+    home = np.array(app.cfg.target.start_m)
+    scripted = np.array([1.3, 1.0, 0.9])
+    app._on_play_script()
+    app._update_scene(Snapshot(target_m=scripted, script_playing=True))
+    np.testing.assert_allclose(app.gizmo.position, scripted)  # following the script
+    for press in (app._on_home, app._on_reset):
+        app._on_play_script()
+        app._update_scene(Snapshot(target_m=scripted, script_playing=True))
+        press()
+        np.testing.assert_allclose(app.gizmo.position, home)
+        app._update_scene(Snapshot(target_m=scripted, script_playing=True))  # taken before the command
+        np.testing.assert_allclose(app.gizmo.position, home)
+    app.commands.take()
+
+
+def test_a_script_is_playing_until_its_last_move_has_ended():
+    from vsdemo.targets import Move, TargetScript
+
+    script = TargetScript((1.0, 0.0, 0.8), [Move(1.0, (1.0, 0.2, 0.8), 0.5), Move(4.0, (1.0, -0.2, 0.8), 0.0)])
+    assert script.end_s == 4.0
+    assert TargetScript((1.0, 0.0, 0.8), [Move(1.0, (1.0, 0.2, 0.8), 2.5)]).end_s == 3.5
+    assert TargetScript((1.0, 0.0, 0.8), []).end_s == -np.inf

@@ -15,6 +15,7 @@ Command interfaces (``sim.command``):
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,6 +86,7 @@ class Simulation:
         # land inside a timed run.
         self._renderer = SceneRenderer(self.client, self.ground, [self.body])
         self._external_force: tuple[np.ndarray, float] | None = None  # (force_N, until_t)
+        self.last_push_s = -math.inf  # when the last push started (sim time)
 
     def _frame_links(self, robot: Robot) -> dict[str, tuple[int, pin.SE3]]:
         """Every URDF link -> (the PyBullet link that holds it, its pose in that link's frame).
@@ -291,6 +293,7 @@ class Simulation:
     def push(self, force_N: np.ndarray, duration_s: float) -> None:
         """Apply a force at the torso's centre of mass for ``duration_s`` (world frame)."""
         self._external_force = (np.asarray(force_N, dtype=float), self.t + duration_s)
+        self.last_push_s = self.t
 
     def step(self) -> None:
         """Advance one control period (``physics_substeps`` physics steps)."""

@@ -36,6 +36,11 @@ class TargetScript:
         self._ended = -1        # index of the last move known to have ended at time _ended_t
         self._ended_t = -np.inf
 
+    @property
+    def end_s(self) -> float:
+        """When the last move has ended (−inf for a script without moves)."""
+        return max((m.t_s + max(m.duration_s, 0.0) for m in self.moves), default=-np.inf)
+
     def position(self, t: float) -> np.ndarray:
         if t < self._ended_t:  # an earlier time than the last query: fold from the start
             self._ended, self._ended_t = -1, -np.inf

@@ -3,6 +3,7 @@ processes, newest only)."""
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -90,8 +91,9 @@ class ConvergenceWatch:
     shrunk by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance
     wins). "Converged" below the threshold, and stays so until the error exceeds it by
     CONVERGED_HYSTERESIS: an error settled on the threshold (a goal at the edge of reach) flipped
-    the status and the alert several times a second. Fed at snapshot time (a move is noticed
-    within a snapshot period, ~25 ms)."""
+    the status and the alert several times a second. A push restarts it as a move does: the error
+    it causes is the robot recovering, not a target out of reach (it said "not converging, bring
+    the marker back"). Fed at snapshot time (a move is noticed within a snapshot period, ~25 ms)."""
 
     def __init__(self):
         self.history: deque[tuple[float, float]] = deque()
@@ -99,8 +101,10 @@ class ConvergenceWatch:
         self._last_target = None
         self._converged = False
 
-    def target_at(self, t: float, position_m: np.ndarray) -> None:
-        if self._last_target is None or np.linalg.norm(position_m - self._last_target) > 1e-4:
+    def target_at(self, t: float, position_m: np.ndarray, pushed_at_s: float = -math.inf) -> None:
+        """Where the target (goal) is at ``t``; ``pushed_at_s``: when the robot was last pushed."""
+        moved = self._last_target is None or np.linalg.norm(position_m - self._last_target) > 1e-4
+        if moved or pushed_at_s > self.last_move_t:
             self.last_move_t = t
             self.history.clear()
             self._converged = False
@@ -141,7 +145,7 @@ def fill_target(loop, s: Snapshot) -> None:
         s.target_m = loop.sim.target_position()
         s.target_radius_m = loop.cfg.target.radius_m
         s.target_home_m = tuple(loop.cfg.target.start_m)
-        s.script_playing = loop.target_script is not None
+        s.script_playing = loop.target_script is not None and loop.t <= loop.target_script.end_s
 
 
 def fill_camera(loop, s: Snapshot) -> None:
@@ -176,9 +180,9 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     if g is None:
         return
     if loop.gaze_on_wrist:  # it follows the hand, which follows its goal: a goal move restarts it
-        watch.target_at(loop.t, loop.hand_goal(loop.t).translation)
+        watch.target_at(loop.t, loop.hand_goal(loop.t).translation, loop.sim.last_push_s)
     elif loop.cfg.target.enabled:
-        watch.target_at(loop.t, loop.sim.target_position())
+        watch.target_at(loop.t, loop.sim.target_position(), loop.sim.last_push_s)
     s.gaze_on, s.gaze_use_Le_dot, s.gaze_on_hand = g.enabled, g.use_Le_dot, bool(loop.gaze_on_wrist)
     s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
     if not g.enabled:
@@ -196,7 +200,7 @@ def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     if h is None:
         return
     s.hand_goal = loop.hand_goal(loop.t).homogeneous
-    watch.target_at(loop.t, s.hand_goal.ravel())
+    watch.target_at(loop.t, s.hand_goal.ravel(), loop.sim.last_push_s)
     if not h.enabled:
         return
     if not h.visible:

@@ -201,7 +201,7 @@ class ErrorPlot:
     def __init__(self, gui, title: str, labels: tuple[str, str], sample, visible: bool = True):
         self.sample = sample  # Snapshot -> (a, b) or None
         self.hist: deque = deque()
-        self._drawn = False  # the plot shows a history (cleared when it empties)
+        self._drawn_t = math.nan  # the sim time the plot was last drawn to
         self.last_t = -1.0
         self.handle = gui.add_uplot(
             data=(np.zeros(2), np.full(2, np.nan), np.full(2, np.nan)),
@@ -223,17 +223,19 @@ class ErrorPlot:
             hist.popleft()
 
     def draw(self) -> None:
+        """The window to the present: the samples in it, or none (a reset, another scenario, a
+        feature long lost: an empty plot whose axis still runs with the sim time)."""
+        t = max(self.last_t, 0.0)
+        if t == self._drawn_t:  # nothing new (paused)
+            return
         if len(self.hist) >= 2:
             a = np.array(self.hist, dtype=float)
-            if a[-1, 0] < self.last_t:  # no sample since: the axis to the present all the same
-                a = np.vstack([a, (self.last_t, np.nan, np.nan)])
+            if a[-1, 0] < t:  # no sample since: the axis to the present all the same
+                a = np.vstack([a, (t, np.nan, np.nan)])
             self.handle.data = (a[:, 0], a[:, 1], a[:, 2])
-            self._drawn = True
-        elif self._drawn:  # emptied (a reset, another scenario, a feature long lost): cleared, its
-            # axis the present window (a zero-width one left uPlot showing the last build's times)
-            t = max(self.last_t, 0.0)
+        else:  # (the x range of its own window: a zero-width one left uPlot on the last build's times)
             self.handle.data = (np.array([t - PLOT_WINDOW_S, t]), np.full(2, np.nan), np.full(2, np.nan))
-            self._drawn = False
+        self._drawn_t = t
 
 
 class App:
@@ -322,6 +324,10 @@ class App:
         )
         self._dragging = False
         self._gizmo_clamped = False  # a drag went outside TARGET_BOX_M (sent back at its end)
+        # The gizmo follows the target from Play script until the user moves the target (a drag,
+        # Bring the marker back, Reset, another scenario): snapshots the loop took before such a
+        # command still show the script's target, and must not pull the gizmo back to it.
+        self._gizmo_follows_script = False
         self.gizmo.on_update(_on_event_loop(self._on_gizmo))
         # The PBVS hand goal frame d: its own gizmo, with rotations (a pose goal).
         self.hand_gizmo = scene.add_transform_controls(
@@ -396,7 +402,7 @@ class App:
             self.home_button = gui.add_button("Bring the marker back", icon=viser.Icon.TARGET)
             self.home_button.on_click(lambda _: self._on_home())
             self.script_button = gui.add_button("Play script", icon=viser.Icon.PLAYER_PLAY)
-            self.script_button.on_click(lambda _: self.commands.event("play_script"))
+            self.script_button.on_click(lambda _: self._on_play_script())
             self.record_button = gui.add_button("Record", icon=viser.Icon.PLAYER_RECORD)
             self.record_button.on_click(lambda _: self._on_record())
         self._recording = False
@@ -441,6 +447,7 @@ class App:
     def _on_gizmo(self, event) -> None:
         phase = getattr(event, "phase", "update")
         self._dragging = phase != "end"
+        self._gizmo_follows_script = False
         p = clamp_target(self.gizmo.position)
         if p is None:  # garbage from a client: put the gizmo back where the target is
             s = self.backend.latest()
@@ -503,7 +510,12 @@ class App:
         s = self.backend.latest()
         self.commands.event("record", not (s is not None and s.recording))
 
+    def _on_play_script(self) -> None:
+        self._gizmo_follows_script = True
+        self.commands.event("play_script")
+
     def _on_home(self) -> None:
+        self._gizmo_follows_script = False
         s = self.backend.latest()
         home = s.target_home_m if s is not None else self.cfg.target.start_m
         self.gizmo.position = tuple(home)
@@ -520,6 +532,7 @@ class App:
         self.pause_button.icon = viser.Icon.PLAYER_PLAY if paused else viser.Icon.PLAYER_PAUSE
 
     def _on_reset(self) -> None:
+        self._gizmo_follows_script = False
         self.commands.event("reset")
         self.gizmo.position = tuple(self._home())
 
@@ -540,6 +553,7 @@ class App:
             self.scenario.value = self._shown_scenario  # the one still running
             return
         self.commands.event("scenario", name)
+        self._gizmo_follows_script = False
         with self._toggles_lock:  # the new scenario's toggles replace any change not yet applied
             self._toggles_shown.clear()
             self._toggles_sent.clear()
@@ -686,7 +700,7 @@ class App:
         self.gizmo.visible = has_target
         if has_target:
             self.target_sphere.position = s.target_m
-            if s.script_playing and not self._dragging:
+            if self._gizmo_follows_script and not self._dragging:
                 self.gizmo.position = tuple(s.target_m)
         show_cam = s.T_world_camera is not None and self.show_frustum.value
         self.frustum.visible = show_cam
@@ -854,7 +868,8 @@ class App:
             ("gaze", gaze),
             ("gaze error", "–" if s.gaze_error_px is None else "{:.1f} px".format(math.hypot(*s.gaze_error_px))),
             ("hand", s.hand_state + ("" if s.hand_error is None else
-                                     " · {:.1f} cm, {:.2f} rad".format(s.hand_error[0] * 100, s.hand_error[1]))),
+                                     # (in the plot's units)
+                                     " · {:.1f} cm, {:.1f}°".format(s.hand_error[0] * 100, math.degrees(s.hand_error[1])))),
             ("active constraints", self._active_constraints(s)),
             ("target (sim)", target),
         ]
