@@ -79,12 +79,16 @@ BAD_INPUTS = [
      "model_error.joint: unknown joint 'FOO'"),
     (["--headless", "--scenario", "gaze", "--set", "hand.hand=left_foot", "--out", "{tmp}/o"],
      "hand.hand: robot jvrc1 has no hand 'left_foot'"),
+    (["--headless", "--scenario", "gaze", "--set", "hand.hand=left_hand", "--out", "{tmp}/o"],  # (camera on)
+     "hand.hand: robot jvrc1 has no marker 'left_hand'"),
     (["--headless", "--config", "{tmp}/gazee.yaml", "--out", "{tmp}/o"], "scenario: unknown scenario 'gazee'"),
     (["--headless", "--set", "initial_posture=[{joint: FOO, angle_rad: 0.0}]", "--out", "{tmp}/o"],
      "initial_posture[0].joint: unknown joint 'FOO'"),
     (["--host", "", "--port", "0"], "--host: an empty address (this machine only: --host 127.0.0.1)"),
     (["--host", "999.1.1.1", "--port", "8100"],  # the address to change, not the port
-     "cannot serve the UI on 999.1.1.1:8100: the address is not one of this machine's (--host, e.g. 127.0.0.1)"),
+     "cannot serve the UI on 999.1.1.1:8100: no such address or host name (--host, e.g. 127.0.0.1)"),
+    (["--host", "192.0.2.1", "--port", "8100"],  # (TEST-NET-1: an address, not this machine's)
+     "cannot serve the UI on 192.0.2.1:8100: the address is not one of this machine's (--host, e.g. 127.0.0.1)"),
     (["report"], "usage: python app.py report DIR"),
     (["compare", "{tmp}"], "usage: python app.py compare DIR1 DIR2"),
 ]
@@ -336,15 +340,18 @@ def test_compare_keeps_its_columns_with_a_metric_one_run_lacks(tmp_path):
     included; a NaN in both (no sample) is no difference; a long text goes below its name."""
     from vsdemo.headless import compare
 
-    summaries = {"a": {"rtf": 2.0, "gaze_error": float("nan"), "fall_time_s": None, "scenario": "stand"},
+    summaries = {"a": {"rtf": 2.0, "gaze_error": float("nan"), "fall_time_s": None, "scenario": "stand",
+                       "fell": False, "reason": "x" * 14, "null_in_a": None},
                  "b": {"rtf": 3.5, "gaze_error": float("nan"), "fall_time_s": 1.25, "scenario": "hand_pbvs_model_error",
+                       "fell": True, "reason": "y" * 14,
                        "tasks": {"hand": {"final_error_m": 0.0002126674887075787, "enabled": True}}}}
     for name, summary in summaries.items():
         (tmp_path / name).mkdir()
         (tmp_path / name / "summary.json").write_text(json.dumps(summary))
     table = compare(tmp_path / "a", tmp_path / "b").splitlines()
     rows = {line.split()[0]: line for line in table[1:] if not line.startswith(" ")}
-    assert set(rows) == {"rtf", "fall_time_s", "scenario", "tasks.hand.final_error_m", "tasks.hand.enabled"}
+    assert set(rows) == {"rtf", "fall_time_s", "scenario", "tasks.hand.final_error_m", "tasks.hand.enabled",
+                         "fell", "reason", "null_in_a"}
     b_column_end = table[0].index(" B ") + 2  # the header's "B" ends B's column
     for key in ("rtf", "fall_time_s", "tasks.hand.final_error_m", "tasks.hand.enabled"):
         b_cell = rows[key].split()[2]
@@ -352,6 +359,9 @@ def test_compare_keeps_its_columns_with_a_metric_one_run_lacks(tmp_path):
     assert rows["tasks.hand.final_error_m"].split()[1:] == ["-", "0.000212667"]
     assert rows["fall_time_s"].split()[1:] == ["null", "1.25"]
     assert rows["rtf"].split()[1:] == ["2", "3.5", "+1.5"]
+    assert rows["fell"].split()[1:] == ["False", "True"]  # no difference of booleans
+    assert rows["reason"].split()[1:] == ["x" * 14, "y" * 14]  # 14 characters: still in the columns
+    assert rows["null_in_a"].split()[1:] == ["null", "-"]  # null in one run, absent in the other
     assert table[table.index("scenario") + 1:][:2] == ["  A: stand", "  B: hand_pbvs_model_error"]
 
 

@@ -178,3 +178,28 @@ def test_the_frame_held_for_the_metrics_comes_with_the_target_where_it_was_rende
         loop.close()
     assert len(lag_m) >= 10
     assert max(lag_m) == 0.0 if pipeline == "serial" else max(lag_m) > 5e-3  # (lockstep: it moved since)
+
+
+def test_target_covered_reads_the_frame_where_the_target_was_when_rendered():
+    """'Covered' is the frame's segmentation at the target's projection as the frame was rendered
+    (loop.camera_image_target_m), never at where the target is now."""
+    from types import SimpleNamespace
+
+    from vsdemo.camera import PinholeCamera
+    from vsdemo.scenarios import VisibilityScenario
+
+    camera = PinholeCamera.from_horizontal_fov(160, 120, 1.0, 0.05, 10.0)
+    wall = 7
+    segmentation = np.full((120, 160), -1, dtype=np.int32)
+    segmentation[:, :80] = wall  # the wall covers the image's left half
+    image = SimpleNamespace(segmentation=segmentation, T_world_camera=np.eye(4))
+    left, right = np.array([-0.3, 0.0, 1.0]), np.array([0.3, 0.0, 1.0])  # (camera axes: x right)
+
+    def covered(target_then, target_now):
+        loop = SimpleNamespace(camera=camera, camera_image=image, camera_image_target_m=target_then, wall_body=wall,
+                               sim=SimpleNamespace(target_position=lambda: target_now), cfg=SimpleNamespace(
+                                   target=SimpleNamespace(enabled=True)))
+        return VisibilityScenario(loop)._target_covered()
+
+    assert covered(left, right) and not covered(right, left)
+    assert not covered(None, left)  # no target in the frame

@@ -45,6 +45,7 @@ def test_each_scenario_produces_every_output(tmp_path, scenario):
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["complete"] and not s["fell"] and s["sim_time_s"] == pytest.approx(0.6)
+    assert "not_recorded" not in s  # the scenario records all its config has on
     assert load_run_config(config_file=out / "config.yaml").scenario == scenario
     log = read_log(out / "log")
     assert len(log["t"]) == 120 and {"q", "com_true_m", "forces_N", "qp.ok"} <= set(log)
@@ -71,6 +72,8 @@ def test_a_part_switched_on_where_its_scenario_does_not_record_it_is_said(tmp_pa
         "metrics, figure or criterion (recorded by: fov, gaze, gaze_occlusion)"]
     s = json.loads((out / "summary.json").read_text())
     assert s["not_recorded"] == ["gaze"] and s["tasks"] == {}
+    from vsdemo.scenarios import unrecorded_parts  # the model error, which changes the controller's angles
+    assert unrecorded_parts(load_run_config("gaze", assignments=["model_error.enabled=true"])) == ["model_error"]
 
 
 @pytest.mark.parametrize("scenario,duration,command", [
@@ -293,12 +296,14 @@ def test_self_collision_fails_when_the_arm_never_nears_the_body_or_misses_its_re
     """The first goal is inside the torso (unreachable on purpose: not judged); the arm must come
     within the dampers' interactive distance (a hand task too weak passed without), and the
     second goal must be reached as the hand scenario's are."""
-    from vsdemo.scenarios import SelfCollisionScenario
+    from vsdemo.scenarios import NotShown, SelfCollisionScenario
 
-    def failures(min_distance_m, times):
+    def failures(min_distance_m, times, end_s=7.0):
         return SelfCollisionScenario.success_failures({
-            "scenario": "self_collision", "fell": False, "qp_failures": 0, "sim_time_s": 7.0, "complete": True,
-            "tasks": {"hand": {"enabled": True, "time_to_converge_s": times, "goal_times_s": [0.5, 3.0]}},
+            "scenario": "self_collision", "fell": False, "qp_failures": 0, "sim_time_s": end_s, "complete": True,
+            "tasks": {"hand": {"enabled": True, "time_to_converge_s": times,
+                               "goal_times_s": [g for g in (0.5, 3.0) if g < end_s],
+                               "goal_times_after_end_s": [g for g in (0.5, 3.0) if g >= end_s]}},
             "constraints": {"self_collision": {"enabled": True, "max_violation_m": 0.0, "min_distance_m": min_distance_m,
                                                "interactive_distance_m": 0.06}}})
 
@@ -308,6 +313,14 @@ def test_self_collision_fails_when_the_arm_never_nears_the_body_or_misses_its_re
         "neared the body, nothing was avoided"]
     assert failures(0.02, [None, None]) == ["hand goal 1: never converged (in the 4.00 s until the end)"]
     assert failures(0.02, [None, 3.2]) == ["hand goal 1: converged in 3.20 s (> 3.0 s)"]
+    # a run shortened before the arm can get there: not shown, not failed
+    short = failures(0.13, [], end_s=0.4)
+    assert short == ["self-collision: the arm's approach not shown: the run ends before the first goal, "
+                     "the criterion allows 3.0 s", "hand: the goals at 0.5, 3 s are not in the run (it ends at 0.40 s)"]
+    assert all(isinstance(f, NotShown) for f in short)
+    late = failures(0.13, [None], end_s=2.0)  # 1.5 s after the goal inside the body
+    assert late[0] == ("self-collision: the arm's approach not shown: the run ends 1.50 s after the first goal, "
+                       "the criterion allows 3.0 s") and all(isinstance(f, NotShown) for f in late)
 
 
 def test_a_standing_run_that_sways_or_slips_fails():

@@ -178,6 +178,11 @@ def test_a_scenario_change_leaves_nothing_of_the_last_one_on_the_panels(app, mon
     app._update_image(Snapshot(scenario="gaze", build=3, has_camera=True, image=None, frame=0))
     assert len(sent) == 3  # each build's own placeholder, not the first one kept
     plot = app.plots[0]
+    for t in (0.2, 0.4):  # seen up to the present: no point added
+        plot.add(Snapshot(t=t, gaze_error_px=(1.0, 2.0)))
+    plot.draw()
+    assert list(plot.handle.data[0]) == [0.2, 0.4]
+    plot.add(Snapshot(t=0.0))  # (a reset: the history starts over)
     for t, seen in ((1.0, True), (1.5, True), (2.0, True), (2.5, False), (3.0, False)):  # then lost
         plot.add(Snapshot(t=t, gaze_error_px=(1.0, 2.0) if seen else None))
     plot.draw()
@@ -374,3 +379,21 @@ def test_a_script_is_playing_until_its_last_move_has_ended():
     assert script.end_s == 4.0
     assert TargetScript((1.0, 0.0, 0.8), [Move(1.0, (1.0, 0.2, 0.8), 2.5)]).end_s == 3.5
     assert TargetScript((1.0, 0.0, 0.8), []).end_s == -np.inf
+
+
+def test_a_slider_moved_for_a_task_the_scenario_lacks_raises_nothing(app):
+    """"Gains of" holding a task the running scenario has no gains for (a client's value, or the
+    stream replacing the gains meanwhile): the sliders' values are taken as they are."""
+    app, _ = app
+    app._recording = False
+    gains = app._gains
+    try:
+        app._gains = {k: v for k, v in gains.items() if k != "com"}
+        app.gain_task.value = "com"
+        app._on_gain(SimpleNamespace(client=object(), target=app.k_slider))
+        sent = app.commands.take()[0].get(("gains", "com"))
+        assert sent == (app.k_slider.value, app.zeta_slider.value, app.w_slider.value)
+    finally:
+        app._gains = gains
+        app.gain_task.value = "gaze"
+        app._show_gains()

@@ -153,6 +153,11 @@ def test_a_task_switched_on_fades_in(robot, sample):
         task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
         weights.append(task.objective(state).weight)
     assert weights == pytest.approx([1.25, 2.5, 3.75, 5.0, 5.0])
+    task.enabled = False  # at full weight, off, and on again: from one fade step again
+    task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
+    task.enabled = True
+    task.set_feature(PointEstimate(s[0], s[1], Z, visible=True))
+    assert task.objective(state).weight == pytest.approx(1.25)
 
 
 def test_a_point_predicted_out_to_infinity_stays_unknown_without_raising():

@@ -71,7 +71,7 @@ def check_against_robot(cfg: RunConfig, robot: Robot) -> None:
             raise ConfigError(f"initial_posture[{i}].joint: unknown joint {j.joint!r}")
     if cfg.hand.hand not in robot.hand_frame_ids:
         raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no hand {cfg.hand.hand!r}")
-    if cfg.hand.enabled and cfg.camera.enabled and cfg.hand.pose_source == "vision" and cfg.hand.hand not in robot.cfg.markers:
+    if cfg.camera.enabled and cfg.hand.pose_source == "vision" and cfg.hand.hand not in robot.cfg.markers:
         raise ConfigError(f"hand.hand: robot {robot.cfg.name} has no marker {cfg.hand.hand!r}")
 
 

@@ -454,7 +454,7 @@ class HandScenario(Scenario):
     """PBVS of the hand to goal frames moved over time (Fig. 4 style); the true hand pose
     (simulator) against the goal is what is measured."""
 
-    records = frozenset({"hand", "gaze on the hand"})
+    records = frozenset({"hand", "gaze on the hand", "model_error"})
     # hand_pbvs_model_error converges in 1.6-2.0 s and its goals are 4 s apart: with this and
     # CONVERGED_HOLD_S within 4 s its last goal is judged too (at 5 s a full-length run never was)
     max_time_to_converge_s = 3.0
@@ -597,9 +597,16 @@ class SelfCollisionScenario(HandScenario):
         if not summary["tasks"]["hand"].get("enabled", True):
             return failures + cls.task_off("hand")  # nothing pulls the arm toward the body
         d_i = c.get("interactive_distance_m")  # (not in summaries written before it was)
+        goals = summary["tasks"]["hand"].get("goal_times_s", [])
+        shown_s = summary["sim_time_s"] - goals[0] if goals else 0.0  # since the goal inside the body
         if d_i is not None and c["min_distance_m"] > d_i:
-            failures.append(f"self-collision: no pair came within the interactive distance ({d_i:g} m; closest "
-                            f"{c['min_distance_m']:.3f} m): the arm never neared the body, nothing was avoided")
+            if shown_s < cls.max_time_to_converge_s:  # a run too short for the arm to get there
+                when = f"{shown_s:.2f} s after the first goal" if goals else "before the first goal"
+                failures.append(NotShown(f"self-collision: the arm's approach not shown: the run ends {when}, "
+                                         f"the criterion allows {cls.max_time_to_converge_s} s"))
+            else:
+                failures.append(f"self-collision: no pair came within the interactive distance ({d_i:g} m; closest "
+                                f"{c['min_distance_m']:.3f} m): the arm never neared the body, nothing was avoided")
         return failures + cls.slow_convergences(summary, "hand", "goal", first=1)
 
 
@@ -621,6 +628,7 @@ PARTS = {
     "hand": lambda cfg: cfg.hand.enabled,
     "fov": lambda cfg: cfg.fov.enabled,
     "occlusion": lambda cfg: cfg.occlusion.enabled,
+    "model_error": lambda cfg: cfg.model_error.enabled,
 }
 
 

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 
 PORT_IN_USE = "the port is in use; choose another with --port"
 NOT_THIS_MACHINE = "the address is not one of this machine's (--host, e.g. 127.0.0.1)"
+UNKNOWN_HOST = "no such address or host name (--host, e.g. 127.0.0.1)"
 
 
 def why_not_bindable(host: str, port: int) -> str | None:
@@ -28,7 +29,7 @@ def why_not_bindable(host: str, port: int) -> str | None:
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except socket.gaierror:
-        return NOT_THIS_MACHINE
+        return UNKNOWN_HOST
     for family, socktype, proto, _, addr in infos:
         with socket.socket(family, socktype, proto) as s:
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

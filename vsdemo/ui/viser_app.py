@@ -596,11 +596,12 @@ class App:
             return
         sliders = (self.k_slider, self.zeta_slider, self.w_slider)
         raw = tuple(s.value for s in sliders)
-        if event is not None and task in self._gains:
+        known = self._gains.get(task)  # (once: the stream thread may replace the dict meanwhile)
+        if event is not None and known is not None:
             # Only the slider the client moved: the other two as this task has them. Moved right
             # after a "Gains of" choice, before the sliders show that task, the other two still
             # held the previous task's values, which became this task's.
-            raw = tuple(s.value if s is event.target else g for s, g in zip(sliders, self._gains[task]))
+            raw = tuple(s.value if s is event.target else g for s, g in zip(sliders, known))
         gains = clamp_gains(raw, task)
         if gains is None:
             self._show_gains()  # NaN or garbage from a client: every tab shows the valid values again
