@@ -124,6 +124,9 @@ def test_while_building_the_status_shows_no_numbers_of_the_last_build():
         building = app._status_text(old)
         assert "building" in building and "253.89" not in building and "9.1" not in building
         assert building.count("\n") == shown.count("\n")
+        assert "wall in the camera image" not in shown
+        old.status, old.wall_pixels = "running", 3900
+        assert "| wall in the camera image | 3900 px |" in app._status_text(old)
     finally:
         server.stop()
 

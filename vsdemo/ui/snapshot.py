@@ -72,6 +72,8 @@ class Snapshot:
     camera: Any = None                          # the PinholeCamera (for the overlay)
     image_points: list = field(default_factory=list)  # other detected spheres (u, v, colour, label)
     bounds_px: dict | None = None               # field-of-view constraint rectangles, if any
+    wall_pixels: int | None = None              # the wall's pixels in the last frame (its segmentation:
+                                                # truth); None without a wall
     build: int = 0                              # counts scenario (re)builds
     failed_builds: int = 0                      # counts builds that failed (the old loop runs on)
     failed_scenario: str = ""                   # the scenario of the last one
@@ -159,6 +161,8 @@ def fill_camera(loop, s: Snapshot) -> None:
     per = loop.perception
     if loop.camera_image is not None:
         s.image, s.frame = loop.camera_image.rgb, per.frames
+        if loop.wall_body is not None:  # (the edge's sampled points can be out while the wall between shows)
+            s.wall_pixels = int(np.count_nonzero(loop.camera_image.segmentation == loop.wall_body))
     m = per.measurements.get("target")
     if m is not None and m.detected:
         s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)

@@ -874,6 +874,9 @@ class App:
             ("active constraints", self._active_constraints(s)),
             ("target (sim)", target),
         ]
+        if s.wall_pixels is not None:  # the occlusion's outcome in the image (the constraint holds
+            # the edge's sampled points out; between them the wall can show: wall.edge_points)
+            rows.append(("wall in the camera image", f"{s.wall_pixels} px"))
         if s.status == "building":  # the numbers are the last build's, not the coming one's
             rows = [rows[0]] + [(k, "–") for k, _ in rows[1:]]
         return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
