@@ -397,3 +397,18 @@ def test_a_slider_moved_for_a_task_the_scenario_lacks_raises_nothing(app):
         app._gains = gains
         app.gain_task.value = "gaze"
         app._show_gains()
+
+
+def test_the_camera_caption_names_only_what_the_overlay_draws():
+    from vsdemo.ui.panel import camera_legend
+
+    occlusion = camera_legend(Snapshot(target_m=np.zeros(3), desired_px=(160.0, 120.0), toggles={"occlusion": True},
+                                       bounds_px={"image": (0.0, 0.0, 1.0, 1.0), "active": False}))
+    assert "green circle" in occlusion and "magenta" in occlusion and "red while a bound acts" in occlusion
+    assert "field of view" not in occlusion
+    fov = camera_legend(Snapshot(target_m=np.zeros(3), desired_px=(160.0, 120.0), toggles={"fov": True},
+                                 image_points=[(10.0, 20.0, "green", "landmark")],
+                                 bounds_px={"image": (0, 0, 1, 1), "safety": (1, 1, 2, 2), "interactive": (2, 2, 3, 3)}))
+    assert "field of view's safety and interactive margins" in fov and "landmark" in fov and "magenta" not in fov
+    hand = camera_legend(Snapshot(desired_px=(160.0, 120.0), toggles={"hand": True, "gaze": True}))
+    assert hand == "white cross: the desired point s*"

@@ -16,6 +16,25 @@ def camera_panel_image(s: Snapshot, scale: int = 2) -> np.ndarray:
                                points=s.image_points, bounds_px=s.bounds_px, text_lines=_overlay_text(s))
 
 
+def camera_legend(s: Snapshot) -> str:
+    """What the overlay draws in this snapshot's scenario, and in which colour (overlay.py)."""
+    items = []
+    if s.target_m is not None:
+        items.append("green circle: the target found by OpenCV")
+    if s.desired_px is not None:
+        items.append("white cross: the desired point s*")
+    if any(colour == "green" and name for *_, colour, name in s.image_points):
+        items.append("green dot: a landmark found by OpenCV")
+    if s.bounds_px:
+        fov = "safety" in s.bounds_px
+        items.append("yellow rectangle: the image's edges the visibility rows take"
+                     + (", yellow dashed and cyan: the field of view's safety and interactive margins" if fov else "")
+                     + "; red while a bound acts")
+    if s.toggles.get("occlusion"):
+        items.append("magenta: the wall's edge points as the controller projects them")
+    return "; ".join(items)
+
+
 def _overlay_text(s: Snapshot) -> list[str]:
     lines = [f"t = {s.t:6.2f} s   frame {s.frame}"]
     if s.gaze_error_px is not None:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
 from .commands import GAIN_TASKS, PUSH_MAX_N, TARGET_BOX_M, TOGGLES, clamp_gains, clamp_target, gain_ranges
-from .panel import camera_panel_image, placeholder_image
+from .panel import camera_legend, camera_panel_image, placeholder_image
 from .runner import config_toggles
 from .snapshot import Snapshot
 
@@ -69,6 +69,11 @@ def _rot_to_wxyz(R: np.ndarray) -> np.ndarray:
     import viser.transforms as vtf
 
     return vtf.SO3.from_matrix(R).wxyz
+
+
+def camera_caption(legend: str) -> str:
+    return ("<sub>The robot's head camera as the controller sees it (PyBullet CPU renderer, shown "
+            f"x2){'; ' + legend if legend else ''}.</sub>")
 
 
 def _on_event_loop(callback):
@@ -357,12 +362,8 @@ class App:
         with panel.add_tab("Robot camera", viser.Icon.CAMERA):
             self.image = gui.add_image(placeholder_image("starting the simulation..."), label=None,
                                        format="jpeg", jpeg_quality=85)
-            legend = ("green circle: the target found by OpenCV; white cross: the desired point s*; "
-                      "rectangles: the image's edges and the field of view's safety and interactive "
-                      "margins; magenta: the wall's edge points as the controller projects them")
-            self.camera_caption = gui.add_markdown(
-                f"<sub>The robot's head camera as the controller sees it (PyBullet CPU renderer, "
-                f"shown x2); {legend}.</sub>")
+            self.camera_caption = gui.add_markdown(camera_caption(""))
+            self._legend = ""
             self.status_md = gui.add_markdown("")
             # The task errors as in the paper's Fig. 2 (image point) and Fig. 4 (hand pose).
             self.plots = [
@@ -757,6 +758,10 @@ class App:
             return
         self.image.image = camera_panel_image(s)
         self.updates["image"] += 1
+        legend = camera_legend(s)
+        if legend != self._legend:  # what this scenario's overlay draws (written on a change only)
+            self._legend = legend
+            self.camera_caption.content = camera_caption(legend)
 
     def _update_status(self, s: Snapshot) -> None:
         self.plots[0].handle.visible = s.toggles.get("gaze") is not None  # (hidden without the task)
