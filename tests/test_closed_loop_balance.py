@@ -60,7 +60,7 @@ def test_the_balance_truth_is_of_the_current_physics_state(robot):
         after = loop.monitor.truth()
         assert after is not before
         assert np.linalg.norm(after.com[:2] - before.com[:2]) > 1e-3  # pushed sideways
-        assert loop.sim.last_push_s == 0.0  # (when: the UI's convergence watch starts over there)
+        assert loop.sim.last_push_end_s == loop.cfg.push.duration_s  # (the UI's convergence watch: until then)
         assert after.support_hull_xy is not None and 0.0 < after.support_margin_m < 0.2
         loop.sim._queries.clear()  # measured afresh on the same state: the same, so not a step behind
         fresh = loop.monitor.truth()

@@ -503,7 +503,7 @@ def test_the_processed_urdf_file_is_checked_not_trusted(tmp_path, monkeypatch):
 
 def test_other_versions_of_the_processed_urdf_are_removed_once_stale(tmp_path, monkeypatch):
     """Each change of the code or a robot config makes a new version: writing one removes the
-    versions not written for a day (a version still in use is written again when it is loaded)."""
+    versions not used for a day, and temporary files a crashed writer left."""
     import os
     import tempfile
     import time
@@ -511,13 +511,17 @@ def test_other_versions_of_the_processed_urdf_are_removed_once_stale(tmp_path, m
     from vsdemo.robot import STALE_URDF_S, _write_once
 
     monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
-    old, recent = _write_once("robot", "<robot name='old'/>"), _write_once("robot", "<robot name='recent'/>")
+    old, used = _write_once("robot", "<robot name='old'/>"), _write_once("robot", "<robot name='used'/>")
+    crashed = old.with_name("robot-0123.4567.tmp")  # a writer killed before its rename
+    crashed.write_text("<rob")
     ancient = time.time() - STALE_URDF_S - 60
-    os.utime(old, (ancient, ancient))
-    assert _write_once("robot", "<robot name='recent'/>") == recent and old.exists()  # reused: nothing written
+    for path in (old, used, crashed):
+        os.utime(path, (ancient, ancient))
+    assert _write_once("robot", "<robot name='used'/>") == used and old.exists()  # reused: nothing written...
     new = _write_once("robot", "<robot name='new'/>")
-    assert not old.exists() and recent.exists() and new.exists()
-    assert sorted(p.name for p in new.parent.iterdir()) == sorted([recent.name, new.name])
+    assert not old.exists() and not crashed.exists() and new.exists()
+    assert used.exists()  # ...but it was used: not stale
+    assert sorted(p.name for p in new.parent.iterdir()) == sorted([used.name, new.name])
 
 
 def test_a_marker_on_another_link_than_its_hand_is_refused(tmp_path, monkeypatch):

@@ -318,6 +318,9 @@ def test_self_collision_fails_when_the_arm_never_nears_the_body_or_misses_its_re
     assert short == ["self-collision: the arm's approach not shown: the run ends before the first goal, "
                      "the criterion allows 3.0 s", "hand: the goals at 0.5, 3 s are not in the run (it ends at 0.40 s)"]
     assert all(isinstance(f, NotShown) for f in short)
+    assert failures(0.13, [None, None], end_s=4.0)[0].startswith(  # 3.5 s: time enough, so failed
+        "self-collision: no pair came within the interactive distance")
+    assert not isinstance(failures(0.13, [None, None], end_s=4.0)[0], NotShown)
     late = failures(0.13, [None], end_s=2.0)  # 1.5 s after the goal inside the body
     assert late[0] == ("self-collision: the arm's approach not shown: the run ends 1.50 s after the first goal, "
                        "the criterion allows 3.0 s") and all(isinstance(f, NotShown) for f in late)

@@ -1,5 +1,6 @@
 """The UI's alert line: which message wins, and the slow-motion notice with its delay."""
 
+import math
 import time
 from types import SimpleNamespace
 
@@ -127,6 +128,9 @@ def test_while_building_the_status_shows_no_numbers_of_the_last_build():
         assert "wall in the camera image" not in shown
         old.status, old.wall_pixels = "running", 3900
         assert "| wall in the camera image | 3900 px |" in app._status_text(old)
+        old.wall_pixels, old.hand_error = 0, (0.029, math.radians(30.0))
+        shown = app._status_text(old)
+        assert "| wall in the camera image | 0 px |" in shown and "2.9 cm, 30.0°" in shown
     finally:
         server.stop()
 
@@ -142,10 +146,11 @@ def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():
 
     goal = [pin.SE3(np.eye(3), np.array([0.4, -0.2, 1.0]))]
     gaze = SimpleNamespace(enabled=True, use_Le_dot=True, visible=True, desired_xy=(0.0, 0.0),
+                           feature=SimpleNamespace(x=0.05, y=0.0),
                            error=lambda: np.array([0.05, 0.0]))  # stalled at 0.05 (threshold 0.01)
     loop = SimpleNamespace(gaze=gaze, gaze_on_wrist=True, t=0.0, hand_goal=lambda t: goal[0],
                            cfg=load_run_config("hand_pbvs_model_error"), perception=SimpleNamespace(frames=1),
-                           sim=SimpleNamespace(last_push_s=-np.inf),
+                           sim=SimpleNamespace(last_push_end_s=-np.inf),
                            camera=SimpleNamespace(fx=300.0, fy=300.0, normalized_to_pixel=lambda x, y: (160.0, 120.0)))
     watch = ConvergenceWatch()
     states = []
@@ -154,6 +159,7 @@ def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():
         s = running()
         fill_gaze(loop, s, watch)
         states.append(s.gaze_state)
+        assert s.image_points == [(160.0, 120.0, "green", "wrist")]  # the point it centres, drawn
     assert states[0] == "converging" and states[-1] == "not converging"
     goal[0] = pin.SE3(np.eye(3), np.array([0.4, -0.1, 1.0]))  # the goal moves: converging again
     s = running()

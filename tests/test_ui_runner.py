@@ -365,9 +365,20 @@ def test_convergence_watch_says_not_converging_after_an_unreachable_move():
     for t in 30.0 + dt * np.arange(40):
         watch.target_at(t, np.zeros(3))
         watch.state(t, 0.5, 1.0)  # converged
-    pushed = [(watch.target_at(t, np.zeros(3), pushed_at_s=31.0), watch.state(t, 3.0 if t < 31.6 else 0.5, 1.0))[1]
+    pushed = [(watch.target_at(t, np.zeros(3), push_end_s=31.2), watch.state(t, 3.0 if t < 31.6 else 0.5, 1.0))[1]
               for t in 31.0 + dt * np.arange(80)]
     assert "not converging" not in pushed and pushed[0] == "converging" and pushed[-1] == "converged"
+    # a slow recovery: the error peaks after the push (0.2 s) and decays with τ 2.5 s; measured
+    # from the largest error of the window it is converging all along, however slowly
+    for t in 40.0 + dt * np.arange(40):
+        watch.target_at(t, np.zeros(3))
+        watch.state(t, 0.5, 1.0)
+    slow = []
+    for t in 41.0 + dt * np.arange(200):
+        e = 0.5 + 2.5 * (t - 41.0) / 0.3 if t < 41.3 else 0.5 + 2.5 * math.exp(-(t - 41.3) / 2.5)
+        watch.target_at(t, np.zeros(3), push_end_s=41.2)
+        slow.append(watch.state(t, e, 1.0))
+    assert "not converging" not in slow, slow.index("not converging")
 
 
 def test_a_recording_ended_by_a_scenario_change_says_where_it_went(tmp_path, monkeypatch):

@@ -359,16 +359,33 @@ def test_the_gizmo_stays_where_the_user_put_the_target_when_older_snapshots_stil
     app, _ = app
     home = np.array(app.cfg.target.start_m)
     scripted = np.array([1.3, 1.0, 0.9])
+
+    def playing(target, build=None):  # a snapshot of the script playing, of the shown build
+        return Snapshot(target_m=target, script_playing=True, build=app._shown_build if build is None else build)
     app._on_play_script()
-    app._update_scene(Snapshot(target_m=scripted, script_playing=True))
+    app._update_scene(playing(scripted))
     np.testing.assert_allclose(app.gizmo.position, scripted)  # following the script
     for press in (app._on_home, app._on_reset):
         app._on_play_script()
-        app._update_scene(Snapshot(target_m=scripted, script_playing=True))
+        app._update_scene(playing(scripted))
         press()
         np.testing.assert_allclose(app.gizmo.position, home)
-        app._update_scene(Snapshot(target_m=scripted, script_playing=True))  # taken before the command
+        app._update_scene(playing(scripted))  # taken before the command
         np.testing.assert_allclose(app.gizmo.position, home)
+    # a drag while the script plays: not moved by snapshots during it, nor by older ones after it
+    app._on_play_script()
+    app._update_scene(playing(scripted))
+    dragged = np.array([1.0, 0.2, 1.0])
+    for phase in ("start", "update", "end"):
+        app.gizmo.position = tuple(dragged)  # (as the client's drag sets it)
+        app._on_gizmo(SimpleNamespace(phase=phase))
+        app._update_scene(playing(scripted))
+        np.testing.assert_allclose(app.gizmo.position, dragged)
+    # a new build (another scenario, a rebuild) plays no script: the gizmo stops following
+    app._on_play_script()
+    app._update_scene(playing(scripted, build=app._shown_build + 1))
+    app._update_scene(playing(scripted))
+    assert not app._gizmo_follows_script
     app.commands.take()
 
 
@@ -379,6 +396,10 @@ def test_a_script_is_playing_until_its_last_move_has_ended():
     assert script.end_s == 4.0
     assert TargetScript((1.0, 0.0, 0.8), [Move(1.0, (1.0, 0.2, 0.8), 2.5)]).end_s == 3.5
     assert TargetScript((1.0, 0.0, 0.8), []).end_s == -np.inf
+    # overlapping moves: the target settles on the last move's goal when that move ends
+    overlap = TargetScript((1.0, 0.0, 0.8), [Move(1.0, (1.0, 0.2, 0.8), 10.0), Move(2.0, (1.0, -0.2, 0.8), 0.0)])
+    assert overlap.end_s == 2.0
+    np.testing.assert_array_equal(overlap.position(2.0), overlap.position(9.0))
 
 
 def test_a_slider_moved_for_a_task_the_scenario_lacks_raises_nothing(app):
@@ -399,16 +420,33 @@ def test_a_slider_moved_for_a_task_the_scenario_lacks_raises_nothing(app):
         app._show_gains()
 
 
-def test_the_camera_caption_names_only_what_the_overlay_draws():
+def test_the_camera_caption_names_only_what_the_overlay_draws(app):
+    """Of the scenario and its settings, not of the frame: the landmark's dot named in fov whether
+    or not it is in view; no legend under the placeholder of a scenario without a camera."""
     from vsdemo.ui.panel import camera_legend
 
+    bounds = {"image": (0.0, 0.0, 1.0, 1.0), "active": False}
     occlusion = camera_legend(Snapshot(target_m=np.zeros(3), desired_px=(160.0, 120.0), toggles={"occlusion": True},
-                                       bounds_px={"image": (0.0, 0.0, 1.0, 1.0), "active": False}))
+                                       bounds_px=bounds))
     assert "green circle" in occlusion and "magenta" in occlusion and "red while a bound acts" in occlusion
-    assert "field of view" not in occlusion
+    assert "field of view" not in occlusion and "landmark" not in occlusion
+    off = camera_legend(Snapshot(target_m=np.zeros(3), desired_px=(160.0, 120.0), toggles={"occlusion": False}))
+    assert "magenta" not in off and "rectangle" not in off
     fov = camera_legend(Snapshot(target_m=np.zeros(3), desired_px=(160.0, 120.0), toggles={"fov": True},
-                                 image_points=[(10.0, 20.0, "green", "landmark")],
-                                 bounds_px={"image": (0, 0, 1, 1), "safety": (1, 1, 2, 2), "interactive": (2, 2, 3, 3)}))
+                                 scene_objects=[("sphere", (1.2, -0.25, 0.7), 0.04, (0, 255, 255))],
+                                 bounds_px={**bounds, "safety": (1, 1, 2, 2), "interactive": (2, 2, 3, 3)}))
     assert "field of view's safety and interactive margins" in fov and "landmark" in fov and "magenta" not in fov
-    hand = camera_legend(Snapshot(desired_px=(160.0, 120.0), toggles={"hand": True, "gaze": True}))
-    assert hand == "white cross: the desired point s*"
+    hand = camera_legend(Snapshot(desired_px=(160.0, 120.0), toggles={"hand": True, "gaze": True},
+                                  gaze_on=True, gaze_on_hand=True))
+    assert hand == ("white cross: the desired point s*; green dot: the wrist, from its marker's pose "
+                    "(the point the gaze centres)")
+    app, _ = app
+    image = np.zeros((120, 160, 3), np.uint8)
+    from vsdemo.camera import PinholeCamera
+
+    camera = PinholeCamera.from_horizontal_fov(160, 120, 1.0, 0.05, 10.0)
+    app._update_image(Snapshot(build=90, has_camera=True, image=image, camera=camera, frame=1,
+                               target_m=np.zeros(3), toggles={"occlusion": True}))
+    assert "magenta" in app.camera_caption.content
+    app._update_image(Snapshot(build=91, scenario="stand"))  # no camera: no legend of the last one
+    assert app.camera_caption.content == viser_app.camera_caption("") and "magenta" not in app.camera_caption.content

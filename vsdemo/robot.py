@@ -241,15 +241,17 @@ def _write_once(name: str, text: str) -> Path:
 
 
 # Each change of the code or of a robot config writes a new version of its processed URDF; the
-# others are removed once this old (a version still in use is simply written again: the files
-# are only read while a model loads).
+# versions not used for this long are removed (a use touches its file; one removed all the same
+# is written again at its next load: the files are read only while a model loads).
 STALE_URDF_S = 86400.0
 
 
 def _write_if_different(folder: Path, name: str, text: str) -> Path:
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     path = folder / name
-    if not (path.is_file() and path.read_text() == text):
+    if path.is_file() and path.read_text() == text:
+        os.utime(path)  # in use: not stale
+    else:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)
         os.replace(tmp, path)  # atomic: concurrent processes never read a half-written file
@@ -258,9 +260,10 @@ def _write_if_different(folder: Path, name: str, text: str) -> Path:
 
 
 def _remove_stale_versions(folder: Path, keep: Path) -> None:
-    """The URDF files of ``folder`` not written for STALE_URDF_S, but ``keep``."""
+    """The URDF files of ``folder`` (and temporary files a crashed writer left) not used for
+    STALE_URDF_S, but ``keep``."""
     now = time.time()
-    for old in folder.glob("*.urdf"):
+    for old in (*folder.glob("*.urdf"), *folder.glob("*.tmp")):
         try:
             if old != keep and now - old.stat().st_mtime > STALE_URDF_S:
                 old.unlink()

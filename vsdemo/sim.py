@@ -86,7 +86,7 @@ class Simulation:
         # land inside a timed run.
         self._renderer = SceneRenderer(self.client, self.ground, [self.body])
         self._external_force: tuple[np.ndarray, float] | None = None  # (force_N, until_t)
-        self.last_push_s = -math.inf  # when the last push started (sim time)
+        self.last_push_end_s = -math.inf  # when the last push ends (sim time)
 
     def _frame_links(self, robot: Robot) -> dict[str, tuple[int, pin.SE3]]:
         """Every URDF link -> (the PyBullet link that holds it, its pose in that link's frame).
@@ -293,7 +293,7 @@ class Simulation:
     def push(self, force_N: np.ndarray, duration_s: float) -> None:
         """Apply a force at the torso's centre of mass for ``duration_s`` (world frame)."""
         self._external_force = (np.asarray(force_N, dtype=float), self.t + duration_s)
-        self.last_push_s = self.t
+        self.last_push_end_s = self.t + duration_s
 
     def step(self) -> None:
         """Advance one control period (``physics_substeps`` physics steps)."""

@@ -38,8 +38,12 @@ class TargetScript:
 
     @property
     def end_s(self) -> float:
-        """When the last move has ended (−inf for a script without moves)."""
-        return max((m.t_s + max(m.duration_s, 0.0) for m in self.moves), default=-np.inf)
+        """When the target stops: the end of the last move to start (it ends on that move's goal,
+        whatever an earlier, longer move would still do: :meth:`position`); −inf without moves."""
+        if not self.moves:
+            return -np.inf
+        last = self.moves[-1]
+        return last.t_s + max(last.duration_s, 0.0)
 
     def position(self, t: float) -> np.ndarray:
         if t < self._ended_t:  # an earlier time than the last query: fold from the start

@@ -17,21 +17,25 @@ def camera_panel_image(s: Snapshot, scale: int = 2) -> np.ndarray:
 
 
 def camera_legend(s: Snapshot) -> str:
-    """What the overlay draws in this snapshot's scenario, and in which colour (overlay.py)."""
+    """What the overlay draws in this snapshot's scenario and settings, and in which colour
+    (overlay.py); of the scenario, not of the frame (a landmark in and out of view does not
+    rewrite it)."""
     items = []
     if s.target_m is not None:
         items.append("green circle: the target found by OpenCV")
     if s.desired_px is not None:
         items.append("white cross: the desired point s*")
-    if any(colour == "green" and name for *_, colour, name in s.image_points):
-        items.append("green dot: a landmark found by OpenCV")
+    if any(obj[0] == "sphere" for obj in s.scene_objects):  # (a scenario's landmark)
+        items.append("green dot: the landmark found by OpenCV")
+    if s.gaze_on and s.gaze_on_hand:
+        items.append("green dot: the wrist, from its marker's pose (the point the gaze centres)")
     if s.bounds_px:
         fov = "safety" in s.bounds_px
         items.append("yellow rectangle: the image's edges the visibility rows take"
                      + (", yellow dashed and cyan: the field of view's safety and interactive margins" if fov else "")
                      + "; red while a bound acts")
     if s.toggles.get("occlusion"):
-        items.append("magenta: the wall's edge points as the controller projects them")
+        items.append("magenta: the wall's edge points as the controller projects them, while in the image")
     return "; ".join(items)
 
 

@@ -89,13 +89,15 @@ CONVERGED_HYSTERESIS = 1.5    # once converged, until the error exceeds 1.5 × t
 
 
 class ConvergenceWatch:
-    """Says whether a task is converging: after its target (or goal) moved, an error that has not
-    shrunk by 20 % within NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or balance
-    wins). "Converged" below the threshold, and stays so until the error exceeds it by
+    """Says whether a task is converging: after its target (or goal) moved, an error not 20 %
+    below the largest of the last NOT_CONVERGING_AFTER_S is "not converging" (out of reach, or
+    balance wins). "Converged" below the threshold, and stays so until the error exceeds it by
     CONVERGED_HYSTERESIS: an error settled on the threshold (a goal at the edge of reach) flipped
-    the status and the alert several times a second. A push restarts it as a move does: the error
-    it causes is the robot recovering, not a target out of reach (it said "not converging, bring
-    the marker back"). Fed at snapshot time (a move is noticed within a snapshot period, ~25 ms)."""
+    the status and the alert several times a second. A push restarts it as a move does, until the
+    push ends: the error it causes is the robot recovering, not a target out of reach (it said
+    "not converging, bring the marker back"); measured from the window's largest error, a slow
+    recovery whose peak came after the push is not taken for a stall. Fed at snapshot time (a
+    move is noticed within a snapshot period, ~25 ms)."""
 
     def __init__(self):
         self.history: deque[tuple[float, float]] = deque()
@@ -103,10 +105,10 @@ class ConvergenceWatch:
         self._last_target = None
         self._converged = False
 
-    def target_at(self, t: float, position_m: np.ndarray, pushed_at_s: float = -math.inf) -> None:
-        """Where the target (goal) is at ``t``; ``pushed_at_s``: when the robot was last pushed."""
+    def target_at(self, t: float, position_m: np.ndarray, push_end_s: float = -math.inf) -> None:
+        """Where the target (goal) is at ``t``; ``push_end_s``: when the last push on the robot ends."""
         moved = self._last_target is None or np.linalg.norm(position_m - self._last_target) > 1e-4
-        if moved or pushed_at_s > self.last_move_t:
+        if moved or push_end_s > self.last_move_t:
             self.last_move_t = t
             self.history.clear()
             self._converged = False
@@ -122,7 +124,7 @@ class ConvergenceWatch:
             return "converged"
         if t - self.last_move_t < NOT_CONVERGING_AFTER_S or len(hist) < 2:
             return "converging"
-        return "converging" if error_norm < 0.8 * hist[0][1] else "not converging"
+        return "converging" if error_norm < 0.8 * max(e for _, e in hist) else "not converging"
 
 
 def scene_objects(cfg) -> list:
@@ -184,9 +186,9 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     if g is None:
         return
     if loop.gaze_on_wrist:  # it follows the hand, which follows its goal: a goal move restarts it
-        watch.target_at(loop.t, loop.hand_goal(loop.t).translation, loop.sim.last_push_s)
+        watch.target_at(loop.t, loop.hand_goal(loop.t).translation, loop.sim.last_push_end_s)
     elif loop.cfg.target.enabled:
-        watch.target_at(loop.t, loop.sim.target_position(), loop.sim.last_push_s)
+        watch.target_at(loop.t, loop.sim.target_position(), loop.sim.last_push_end_s)
     s.gaze_on, s.gaze_use_Le_dot, s.gaze_on_hand = g.enabled, g.use_Le_dot, bool(loop.gaze_on_wrist)
     s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
     if not g.enabled:
@@ -197,6 +199,9 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     e = g.error()
     s.gaze_error_px = (float(e[0] * loop.camera.fx), float(e[1] * loop.camera.fy))
     s.gaze_state = watch.state(loop.t, float(np.max(np.abs(e))), loop.cfg.gaze.converged_below)
+    if loop.gaze_on_wrist:  # the point it centres, from the marker's pose (the target has its circle)
+        u, v = loop.camera.normalized_to_pixel(g.feature.x, g.feature.y)
+        s.image_points.append((float(u), float(v), "green", "wrist"))
 
 
 def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
@@ -204,7 +209,7 @@ def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     if h is None:
         return
     s.hand_goal = loop.hand_goal(loop.t).homogeneous
-    watch.target_at(loop.t, s.hand_goal.ravel(), loop.sim.last_push_s)
+    watch.target_at(loop.t, s.hand_goal.ravel(), loop.sim.last_push_end_s)
     if not h.enabled:
         return
     if not h.visible:

@@ -330,9 +330,11 @@ class App:
         self._dragging = False
         self._gizmo_clamped = False  # a drag went outside TARGET_BOX_M (sent back at its end)
         # The gizmo follows the target from Play script until the user moves the target (a drag,
-        # Bring the marker back, Reset, another scenario): snapshots the loop took before such a
-        # command still show the script's target, and must not pull the gizmo back to it.
+        # Bring the marker back, Reset) or a new build comes: snapshots the loop took before such
+        # a command still show the script's target, and must not pull the gizmo back to it. The
+        # lock orders the stream's check-and-write against the callbacks' clear-and-write.
         self._gizmo_follows_script = False
+        self._gizmo_lock = threading.Lock()
         self.gizmo.on_update(_on_event_loop(self._on_gizmo))
         # The PBVS hand goal frame d: its own gizmo, with rotations (a pose goal).
         self.hand_gizmo = scene.add_transform_controls(
@@ -447,8 +449,9 @@ class App:
 
     def _on_gizmo(self, event) -> None:
         phase = getattr(event, "phase", "update")
-        self._dragging = phase != "end"
-        self._gizmo_follows_script = False
+        with self._gizmo_lock:
+            self._dragging = phase != "end"
+            self._gizmo_follows_script = False
         p = clamp_target(self.gizmo.position)
         if p is None:  # garbage from a client: put the gizmo back where the target is
             s = self.backend.latest()
@@ -512,14 +515,16 @@ class App:
         self.commands.event("record", not (s is not None and s.recording))
 
     def _on_play_script(self) -> None:
-        self._gizmo_follows_script = True
+        with self._gizmo_lock:
+            self._gizmo_follows_script = True
         self.commands.event("play_script")
 
     def _on_home(self) -> None:
-        self._gizmo_follows_script = False
         s = self.backend.latest()
         home = s.target_home_m if s is not None else self.cfg.target.start_m
-        self.gizmo.position = tuple(home)
+        with self._gizmo_lock:
+            self._gizmo_follows_script = False
+            self.gizmo.position = tuple(home)
         self.commands.event("target_home")
 
     def _on_pause(self, _event) -> None:
@@ -533,9 +538,10 @@ class App:
         self.pause_button.icon = viser.Icon.PLAYER_PLAY if paused else viser.Icon.PLAYER_PAUSE
 
     def _on_reset(self) -> None:
-        self._gizmo_follows_script = False
         self.commands.event("reset")
-        self.gizmo.position = tuple(self._home())
+        with self._gizmo_lock:
+            self._gizmo_follows_script = False
+            self.gizmo.position = tuple(self._home())
 
     def _home(self):
         s = self.backend.latest()
@@ -554,7 +560,6 @@ class App:
             self.scenario.value = self._shown_scenario  # the one still running
             return
         self.commands.event("scenario", name)
-        self._gizmo_follows_script = False
         with self._toggles_lock:  # the new scenario's toggles replace any change not yet applied
             self._toggles_shown.clear()
             self._toggles_sent.clear()
@@ -690,6 +695,8 @@ class App:
         if s.build != self._shown_build:
             self._shown_build = s.build
             self._update_scene_objects(s)
+            with self._gizmo_lock:  # a new build plays no script
+                self._gizmo_follows_script = False
         if s.q is not None:
             self.robot_root.position = s.q[:3]
             self.robot_root.wxyz = _wxyz(s.q[3:7])
@@ -702,8 +709,9 @@ class App:
         self.gizmo.visible = has_target
         if has_target:
             self.target_sphere.position = s.target_m
-            if self._gizmo_follows_script and not self._dragging:
-                self.gizmo.position = tuple(s.target_m)
+            with self._gizmo_lock:
+                if self._gizmo_follows_script and not self._dragging:
+                    self.gizmo.position = tuple(s.target_m)
         show_cam = s.T_world_camera is not None and self.show_frustum.value
         self.frustum.visible = show_cam
         if show_cam:
@@ -755,10 +763,10 @@ class App:
         if not s.has_camera or s.image is None:  # (a new build's first frame is not taken yet)
             why = f"no camera in scenario '{s.scenario}'" if not s.has_camera else "waiting for the first frame"
             self.image.image = placeholder_image(why)
-            return
-        self.image.image = camera_panel_image(s)
-        self.updates["image"] += 1
-        legend = camera_legend(s)
+        else:
+            self.image.image = camera_panel_image(s)
+            self.updates["image"] += 1
+        legend = camera_legend(s) if s.has_camera and s.image is not None else ""
         if legend != self._legend:  # what this scenario's overlay draws (written on a change only)
             self._legend = legend
             self.camera_caption.content = camera_caption(legend)
