@@ -237,6 +237,10 @@ class ClosedLoop:
     def true_hand_placement(self) -> pin.SE3:
         return self.sim.frame_placement(self.robot.cfg.hands[self.cfg.hand.hand])
 
+    def wall_pixels_in_frame(self) -> int:
+        """The wall's pixels in the frame held (its segmentation: metrics and display only)."""
+        return int(np.count_nonzero(self.camera_image.segmentation == self.wall_body))
+
     def true_target_in_camera(self) -> np.ndarray:
         """The target centre in the true camera frame [m] (ground truth, metrics only)."""
         return self.true_camera_placement().actInv(self.sim.target_position())

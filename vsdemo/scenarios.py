@@ -305,10 +305,7 @@ class VisibilityScenario(GazeScenario):
             row["truth.occlusion.inside_px"] = np.nan_to_num(inside_image_px(uv, cam), nan=-1e9)
             row["truth.occlusion.target_covered"] = bool(loop.camera_frame_this_tick and self._target_covered())
             # Wall pixels in this frame (segmentation): the sliver between sampled edge points.
-            row["truth.occlusion.wall_pixels"] = (
-                int(np.count_nonzero(loop.camera_image.segmentation == loop.wall_body))
-                if loop.camera_frame_this_tick else 0
-            )
+            row["truth.occlusion.wall_pixels"] = loop.wall_pixels_in_frame() if loop.camera_frame_this_tick else 0
         for name in ("fov", "occlusion"):
             c = getattr(loop, name)
             slack = loop.slack(c) if c is not None else np.zeros(0)

@@ -39,6 +39,6 @@ Threads and processes:
 """
 
 from .commands import GAIN_TASKS, TOGGLES, gain_ranges
-from .server import port_available, run_ui
+from .server import run_ui
 
-__all__ = ["GAIN_TASKS", "TOGGLES", "gain_ranges", "port_available", "run_ui"]
+__all__ = ["GAIN_TASKS", "TOGGLES", "gain_ranges", "run_ui"]

@@ -44,11 +44,6 @@ def why_not_bindable(host: str, port: int) -> str | None:
     return None
 
 
-def port_available(host: str, port: int) -> bool:
-    """True if (host, port) can be bound now."""
-    return why_not_bindable(host, port) is None
-
-
 def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
            ready: Callable[[App], None] | None = None,
            stop: threading.Event | None = None) -> int:

@@ -164,7 +164,7 @@ def fill_camera(loop, s: Snapshot) -> None:
     if loop.camera_image is not None:
         s.image, s.frame = loop.camera_image.rgb, per.frames
         if loop.wall_body is not None:  # (the edge's sampled points can be out while the wall between shows)
-            s.wall_pixels = int(np.count_nonzero(loop.camera_image.segmentation == loop.wall_body))
+            s.wall_pixels = loop.wall_pixels_in_frame()
     m = per.measurements.get("target")
     if m is not None and m.detected:
         s.target_px, s.target_radius_px = (float(m.u_px), float(m.v_px)), float(m.radius_px)
