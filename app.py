@@ -9,11 +9,24 @@
 import os
 import sys
 
-from vsdemo.cli import main
+
+def run() -> int:
+    try:
+        from vsdemo.cli import main
+    except ModuleNotFoundError as exc:  # a package of requirements.txt missing
+        if exc.name is None or exc.name.split(".")[0] == "vsdemo":
+            raise
+        print(f"error: Python module {exc.name!r} not found: pip install -r requirements.txt", file=sys.stderr)
+        return 2
+    return main()
+
 
 if __name__ == "__main__":
     try:
-        sys.exit(main())
+        sys.exit(run())
+    except KeyboardInterrupt:  # Ctrl-C before a run or the UI handles it (the imports: a second or two)
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
     except BrokenPipeError:  # the output piped into a reader that stopped early (| head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
         sys.exit(1)

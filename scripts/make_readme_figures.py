@@ -2,6 +2,7 @@
 """Record one run of each paper scenario and copy its figures into docs/figures/ (committed,
 shown in the README). Usage: python scripts/make_readme_figures.py [scenario ...]"""
 
+import argparse
 import shutil
 import subprocess
 import sys
@@ -28,11 +29,20 @@ VARIANTS = {
 }
 
 
-def main(names: list[str]) -> int:
+RUNS = {name: (name, [], files) for name, files in SCENARIOS.items()} | VARIANTS
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("Usage:")[0].split()))
+    parser.add_argument("names", nargs="*", metavar="NAME", help=f"runs to make (default: all): {', '.join(RUNS)}")
+    names = parser.parse_args(argv).names or list(RUNS)
+    unknown = [name for name in names if name not in RUNS]
+    if unknown:
+        parser.error(f"unknown run(s) {', '.join(unknown)}; the runs are: {', '.join(RUNS)}")
     OUT.mkdir(parents=True, exist_ok=True)
-    runs = {name: (name, [], files) for name, files in SCENARIOS.items()} | VARIANTS
-    for name in names or runs:
-        scenario, extra, files = runs[name]
+    for i, name in enumerate(names, 1):
+        scenario, extra, files = RUNS[name]
+        print(f"[{i}/{len(names)}] {name}", flush=True)  # (each run takes from 10 s to a minute)
         with tempfile.TemporaryDirectory() as tmp:
             run = Path(tmp) / name
             video = ["--video"] if any(f.endswith(".gif") for f in files) else []

@@ -22,6 +22,8 @@ def run_app(*args, cwd=None):
 BAD_INPUTS = [
     (["--headless", "--scenario", "nope", "--out", "{tmp}/o"], "unknown scenario 'nope'"),
     (["--headless", "--set", "controller.foo=1", "--out", "{tmp}/o"], "controller.foo: unknown config field"),
+    (["--headless", "--set", "camera.width=0", "--out", "{tmp}/o"],
+     "camera.width: unknown config field; did you mean camera.width_px?"),
     (["--headless", "--set", "controller.com.kp=abc", "--out", "{tmp}/o"], "controller.com.kp: must be a number"),
     (["--headless", "--set", "controller.com.kp=-1", "--out", "{tmp}/o"], "controller.com.kp: must be in [0.0, 100000.0]"),
     (["--headless", "--set", "controller.com.kp=1e308", "--out", "{tmp}/o"],
@@ -137,6 +139,15 @@ def test_help_names_the_results_commands():
     assert r.returncode == 0 and "python app.py report DIR" in r.stdout and "python app.py compare DIR1 DIR2" in r.stdout
 
 
+def test_a_missing_package_is_named_in_one_line():
+    """Run without the requirements installed (here PyYAML made unimportable): what to install."""
+    code = ("import runpy, sys; sys.modules['yaml'] = None; sys.argv = ['app.py', '--help']; "
+            f"runpy.run_path({str(APP)!r}, run_name='__main__')")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "error: Python module 'yaml' not found: pip install -r requirements.txt"], r.stderr
+
+
 def test_list_scenarios():
     r = run_app("--list-scenarios")
     assert r.returncode == 0
@@ -165,6 +176,31 @@ def test_headless_run_writes_summary(tmp_path):
     assert (out / "config.yaml").is_file()
     # The saved config repeats the run: it loads back to the same resolved config.
     assert load_run_config(config_file=out / "config.yaml") == load_run_config("stand", assignments=["duration_s=0.5"])
+
+
+def test_a_config_file_naming_its_scenario_starts_from_that_scenarios_file(tmp_path):
+    """``scenario: gaze`` in a partial config file (no --scenario): the gaze scenario's settings
+    under the file's own (it ran with none of them and failed "the task was off"); a full saved
+    config, every field set, loads as it is; --scenario still goes on top of the file."""
+    import yaml
+
+    from vsdemo.config import to_plain
+
+    partial = tmp_path / "partial.yaml"
+    partial.write_text("scenario: gaze\nduration_s: 1\n")
+    assert load_run_config(config_file=partial) == load_run_config("gaze", assignments=["duration_s=1"])
+    saved = to_plain(load_run_config("gaze_occlusion", assignments=["gaze.weight=7", "fov.enabled=true"]))
+    full = tmp_path / "full.yaml"
+    full.write_text(yaml.safe_dump(saved))
+    assert to_plain(load_run_config(config_file=full)) == saved
+    assert load_run_config("stand", config_file=partial).scenario == "stand"
+
+
+def test_the_figure_script_names_its_runs_on_a_bad_name():
+    script = APP.parent / "scripts" / "make_readme_figures.py"
+    r = subprocess.run([sys.executable, str(script), "gaze", "nope"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unknown run(s) nope; the runs are: gaze," in r.stderr and "Traceback" not in r.stderr
+    assert not r.stdout  # nothing made before the check
 
 
 def test_set_overrides_and_yaml_numbers():

@@ -213,8 +213,10 @@ def test_one_image_edge_for_the_rows_the_metrics_and_the_overlay():
     np.testing.assert_allclose(inside_image_px(uv, CAMERA), [0.0, 0.0, 3.0, -2.0])
     assert bound_rectangles(CAMERA, fov, None) == {
         "image": edges, "safety": (u_lo + 8, v_lo + 8, u_hi - 8, v_hi - 8),
-        "interactive": (u_lo + 30, v_lo + 30, u_hi - 30, v_hi - 30), "active": False}
-    occlusion = SimpleNamespace(enabled=True, active=np.array([False, True]), safety_px=8.0, interactive_px=30.0)
-    assert bound_rectangles(CAMERA, None, occlusion) == {"image": edges, "active": True}
+        "interactive": (u_lo + 30, v_lo + 30, u_hi - 30, v_hi - 30), "active": False, "acting": ()}
+    occlusion = SimpleNamespace(name="occlusion", enabled=True, active=np.array([False, True]), safety_px=8.0,
+                                interactive_px=30.0)
+    assert bound_rectangles(CAMERA, None, occlusion) == {"image": edges, "active": True, "acting": ("occlusion",)}
+    assert bound_rectangles(CAMERA, fov, occlusion)["acting"] == ("occlusion",)  # the field of view's rows idle
     fov.enabled = False
     assert bound_rectangles(CAMERA, fov, None) is None

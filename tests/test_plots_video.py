@@ -233,6 +233,12 @@ def test_overlay_inactive_bounds_and_plain_upscale():
     out = draw_camera_overlay(plain, CAMERA, scale=2, points=[(3e12, -7e11, "red", "far")], target_px=(1e15, 5.0),
                               bounds_px={"image": (0, 0, 319, 239), "active": np.array([False, True])})
     assert tuple(out[0, 100]) == COLORS_RGB["red"]
+    # Only the occlusion acting: the image edge red, the field of view's margins their own colours.
+    bounds = {"image": (0, 0, 319, 239), "interactive": (30, 30, 289, 209), "active": True, "acting": ("occlusion",)}
+    out = draw_camera_overlay(plain, CAMERA, scale=1, bounds_px=bounds)
+    assert tuple(out[0, 100]) == COLORS_RGB["red"] and tuple(out[30, 100]) == COLORS_RGB["cyan"]
+    out = draw_camera_overlay(plain, CAMERA, scale=1, bounds_px={**bounds, "acting": ("fov", "occlusion")})
+    assert tuple(out[30, 100]) == COLORS_RGB["red"]
 
 
 @pytest.mark.parametrize(

@@ -217,6 +217,20 @@ def test_a_stop_signal_finishes_summary_and_figures(tmp_path, sig):
     assert len(read_log(out / "log")["t"]) == round(s["sim_time_s"] / 0.005)
 
 
+def test_a_run_that_reached_its_end_but_did_not_finish_is_not_said_to_stop_before_it():
+    """A full disk at the last log chunk: every tick ran, the outputs did not all get written."""
+    from vsdemo.scenarios import Scenario
+
+    summary = {"fell": False, "complete": False, "qp_failures": 0, "sim_time_s": 3.0, "duration_s": 3.0,
+               "stopped_reason": "the output could not be written: [Errno 28] No space left on device"}
+    assert Scenario.balance_failures(summary) == [
+        "the run reached its end (3.00 s) but did not finish (the output could not be written: [Errno 28] "
+        "No space left on device)"]
+    assert "before its end" in Scenario.balance_failures({**summary, "sim_time_s": 2.5})[0]
+    del summary["duration_s"]  # a summary of an older version: as before
+    assert "before its end" in Scenario.balance_failures(summary)[0]
+
+
 def test_camera_metrics_of_a_log_recorded_before_the_image_age_column():
     """``report DIR`` on an older run: the frames are counted, no latency is made up."""
     from vsdemo.headless import camera_metrics
@@ -398,6 +412,15 @@ def test_compare_lists_the_metrics_that_differ_or_says_none_does(tmp_path):
     table = compare(tmp_path / "a", tmp_path / "b").splitlines()
     assert len(table) == 2 and table[1].split()[0] == "max_foot_slip_m" and table[1].split()[-1] == "+0.002"
     assert compare(tmp_path / "a", tmp_path / "c") == "no metric differs (the joint angles are not compared)"
+    # The machine's timings differ between any two runs: apart, after the behaviour.
+    for name, rtf in (("d", 2.0), ("e", 3.0)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps({"fell": False, "realtime_factor": rtf,
+                                                                 "tick_ms": {"median": rtf / 10}}))
+    table = compare(tmp_path / "d", tmp_path / "e").splitlines()
+    assert table[0] == "no metric differs (the joint angles are not compared), but the timings:"
+    assert table[2].startswith("timings") and [row.split()[0] for row in table[4:]] == ["realtime_factor",
+                                                                                       "tick_ms.median"]
 
 
 def test_a_move_the_run_ends_too_soon_after_is_not_shown_not_failed():

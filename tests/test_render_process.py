@@ -281,3 +281,30 @@ def test_a_dropped_renderer_stops_its_child(loop):
     gc.collect()
     proc.join(5.0)
     assert not proc.is_alive()
+
+
+def _report_sigint_disposition(conn) -> None:
+    conn.send(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)  # before any import of ours
+
+
+def test_children_start_deaf_to_ctrl_c_and_the_parent_keeps_its_handler():
+    """A Ctrl-C to the process group while a spawned child still imports must not reach it
+    (vsdemo.child_process); the parent's own handler is back once the child is started."""
+    from vsdemo.child_process import start_deaf_to_ctrl_c
+
+    ctx = multiprocessing.get_context("spawn")
+    parent_conn, child_conn = ctx.Pipe()
+    before = signal.getsignal(signal.SIGINT)
+    child = ctx.Process(target=_report_sigint_disposition, args=(child_conn,))
+    start_deaf_to_ctrl_c(child)
+    try:
+        assert parent_conn.poll(60) and parent_conn.recv() is True
+        assert signal.getsignal(signal.SIGINT) is before
+    finally:
+        child.join(timeout=10)
+    plain = ctx.Process(target=_report_sigint_disposition, args=(child_conn,))
+    plain.start()  # the control: a plain start has Python's KeyboardInterrupt handler
+    try:
+        assert parent_conn.poll(60) and parent_conn.recv() is False
+    finally:
+        plain.join(timeout=10)

@@ -55,10 +55,21 @@ def test_the_app_shows_slowness_once_it_has_lasted(monkeypatch):
         clock[0] += SLOW_ALERT_S
         app._update_alert(slow)
         assert "Slower than real time" in app.alert.content
+        app._update_alert(running(rtf=1.0))  # shown, it stays until the loop has kept up SLOW_ALERT_S
+        assert "Slower than real time" in app.alert.content
+        clock[0] += SLOW_ALERT_S - 0.1
+        app._update_alert(running(rtf=1.0))
+        assert "Slower than real time" in app.alert.content
+        clock[0] += 0.1
         app._update_alert(running(rtf=1.0))
         assert app.alert.content == ""
         clock[0] += SLOW_ALERT_S
         app._update_alert(slow)  # slow again: the delay starts over
+        assert app.alert.content == ""
+        clock[0] += 1.0
+        app._update_alert(running(rtf=1.0))  # slow for less than the delay, never shown: nothing held
+        clock[0] += SLOW_ALERT_S
+        app._update_alert(running(rtf=1.0))
         assert app.alert.content == ""
     finally:
         server.stop()
@@ -119,20 +130,44 @@ def test_while_building_the_status_shows_no_numbers_of_the_last_build():
         app = App(server, _NoSnapshots(), load_run_config("gaze_occlusion"))
         old = running(t=253.89, gaze_state="converging", gaze_error_px=(9.1, 0.0), hand_state="not converging",
                       hand_error=(0.029, 0.35))
-        shown = app._status_text(old)
-        assert "253.89" in shown and "9.1 px" in shown
+        shown = dict(app._status_rows(old))
+        assert shown["sim time"] == "253.89 s" and shown["gaze"] == "converging · 9.1 px"
         old.status = "building"
-        building = app._status_text(old)
-        assert "building" in building and "253.89" not in building and "9.1" not in building
-        assert building.count("\n") == shown.count("\n")
+        building = app._status_rows(old)
+        assert building[0] == ("state", "building") and {v for _, v in building[1:]} == {"–"}
+        assert [k for k, _ in building] == list(shown)
         assert "wall in the camera image" not in shown
         old.status, old.wall_pixels = "running", 3900
-        assert "| wall in the camera image | 3900 px |" in app._status_text(old)
+        assert dict(app._status_rows(old))["wall in the camera image"] == "3900 px"
         old.wall_pixels, old.hand_error = 0, (0.029, math.radians(30.0))
-        shown = app._status_text(old)
-        assert "| wall in the camera image | 0 px |" in shown and "2.9 cm, 30.0°" in shown
+        shown = dict(app._status_rows(old))
+        assert shown["wall in the camera image"] == "0 px" and shown["hand"] == "not converging · 2.9 cm, 30.0°"
     finally:
         server.stop()
+
+
+def test_the_status_says_fell_and_paused_gives_no_real_time_factor():
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        app = App(server, _NoSnapshots(), load_run_config("gaze_occlusion"))
+        rows = dict(app._status_rows(running(rtf=0.97, fell=True, fall_t=12.5, t=40.0)))
+        assert rows["state"] == "fell at t = 12.50 s · press Reset" and rows["real-time factor"] == "0.97"
+        rows = dict(app._status_rows(Snapshot(status="paused", rtf=0.28)))  # frozen at the pause: not shown
+        assert rows["state"] == "paused" and rows["real-time factor"] == "–"
+        bounds = {"image": (0, 0, 1, 1), "active": True, "acting": ("occlusion",)}
+        assert dict(app._status_rows(running(bounds_px=bounds)))["image bound acting"] == "occlusion"
+        assert dict(app._status_rows(running(bounds_px={**bounds, "acting": ()})))["image bound acting"] == "none"
+        assert dict(app._status_rows(running()))["image bound acting"] == "–"  # no image bound on
+    finally:
+        server.stop()
+
+
+def test_the_status_table_has_fixed_columns_and_one_line_values():
+    """Its columns do not follow the values' lengths (a markdown table's did, and the plots below
+    jumped); text is escaped."""
+    table = viser_app.status_html([("state", "running"), ("a <b>", "x & y")])
+    assert "table-layout:fixed" in table and '<col style="width:44%">' in table
+    assert table.count("white-space:nowrap") == 2 and "a &lt;b&gt;" in table and "x &amp; y" in table
 
 
 def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():

@@ -113,6 +113,28 @@ def test_port_in_use_is_one_line_exit_2_and_ctrl_c_exits_0():
     assert rc == 0, proc.stderr.read()
 
 
+def test_ctrl_c_during_start_up_stops_the_ui_at_once_without_a_traceback():
+    """A terminal's Ctrl-C reaches the whole process group: here as soon as viser's banner is
+    out, while the loop's process still imports and the UI loads the robot's meshes (trimesh
+    swallowed the KeyboardInterrupt there, and the UI went on serving)."""
+    proc = subprocess.Popen([sys.executable, "app.py", "--scenario", "gaze", "--port", str(free_port())],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    out = []
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and not any("HTTP" in line for line in out):
+        out.append(proc.stdout.readline())
+        assert out[-1] or proc.poll() is None, "".join(out)
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        rest, _ = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError("the UI still ran 20 s after one Ctrl-C")
+    text = "".join(out) + rest
+    assert proc.returncode == 0 and "Traceback" not in text and "unexpectedly" not in text, text
+
+
 # ----------------------------------------------------------------------------- the browser test
 
 
@@ -341,9 +363,8 @@ def test_ui_in_a_real_browser(browser_ui):
 
     def converged_on_page():
         text = page_text(page)
-        error_px = status_value(text, "gaze error")
-        return (re.search(r"gaze\s+converged", text) is not None and error_px is not None
-                and error_px < converged_px)
+        error_px = status_value(text, "gaze", r"converged · ([\d.]+) px")  # (the gaze row: state · ‖e‖)
+        return error_px is not None and error_px < converged_px
 
     poll(converged_on_page, 20, f"'converged' on the page with its error below {converged_px:.1f} px",
          detail=lambda: page_text(page))

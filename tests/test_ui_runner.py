@@ -74,6 +74,7 @@ def test_a_part_the_loop_lacks_is_built(occlusion_runner):
     r.commands.set("fov", True)
     step(r, 1)
     assert r.loop.fov is not None and r.cfg.fov.enabled and r.toggles()["fov"] is True
+    assert r.notice == "rebuilt with Field of view on: the scenario restarted at t = 0"  # the box's words
     r.commands.event("reset")
     step(r, 1)
     assert r.loop.fov is not None and r.loop.tick == 1

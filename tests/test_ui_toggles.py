@@ -389,6 +389,25 @@ def test_the_gizmo_stays_where_the_user_put_the_target_when_older_snapshots_stil
     app.commands.take()
 
 
+def test_a_new_build_puts_the_gizmo_on_its_target(app):
+    """A rebuild that is no Reset (a toggle the loop must rebuild for, Record) starts the target
+    at its start: the gizmo goes there too (it stayed where the user had dragged it, and the next
+    small drag threw the target back there, into the recording too). Not while a drag is on."""
+    app, _ = app
+    start, dragged = np.array(app.cfg.target.start_m), np.array([1.12, -0.3, 1.05])
+    app.gizmo.position = tuple(dragged)
+    app._update_scene(Snapshot(target_m=dragged, build=app._shown_build))
+    np.testing.assert_allclose(app.gizmo.position, dragged)  # the same build: the user's
+    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1))
+    np.testing.assert_allclose(app.gizmo.position, start)
+    app.gizmo.position = tuple(dragged)
+    app._on_gizmo(SimpleNamespace(phase="start"))
+    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1))
+    np.testing.assert_allclose(app.gizmo.position, dragged)  # the hand on it wins
+    app._on_gizmo(SimpleNamespace(phase="end"))
+    app.commands.take()
+
+
 def test_a_script_is_playing_until_its_last_move_has_ended():
     from vsdemo.targets import Move, TargetScript
 
@@ -448,5 +467,5 @@ def test_the_camera_caption_names_only_what_the_overlay_draws(app):
     app._update_image(Snapshot(build=90, has_camera=True, image=image, camera=camera, frame=1,
                                target_m=np.zeros(3), toggles={"occlusion": True}))
     assert "magenta" in app.camera_caption.content
-    app._update_image(Snapshot(build=91, scenario="stand"))  # no camera: no legend of the last one
-    assert app.camera_caption.content == viser_app.camera_caption("") and "magenta" not in app.camera_caption.content
+    app._update_image(Snapshot(build=91, scenario="stand"))  # no camera: no caption (the placeholder says so)
+    assert app.camera_caption.content == ""

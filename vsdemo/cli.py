@@ -40,7 +40,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="scenario name (see --list-scenarios)")
     p.add_argument("--list-scenarios", action="store_true", help="print the scenarios and exit")
     p.add_argument("--config", type=Path,
-                   help="a config.yaml to start from (e.g. a recorded run's); a --scenario and --set apply on top "
+                   help="a config.yaml to start from (e.g. a recorded run's; one that names its scenario: "
+                        "that scenario's file under it); a --scenario and --set apply on top "
                         "(a scenario sets what its file sets, and leaves on what the config has on)")
     p.add_argument("--set", dest="assignments", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a config field, e.g. --set controller.com.kp=30 (repeatable)")

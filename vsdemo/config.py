@@ -13,6 +13,7 @@ Every error is a :class:`ConfigError` whose message is one line naming the field
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import re
 import types
@@ -359,12 +360,18 @@ def merge(base: dict, override: dict, path: str = "") -> dict:
     for key, value in override.items():
         name = f"{path}{key}"
         if key not in base:
-            raise ConfigError(f"{name}: unknown config field")
+            raise ConfigError(f"{name}: unknown config field{_did_you_mean(key, base, path)}")
         if isinstance(base[key], dict) and isinstance(value, dict):
             out[key] = merge(base[key], value, name + ".")
         else:
             out[key] = value
     return out
+
+
+def _did_you_mean(key, known, path: str) -> str:
+    """"; did you mean camera.width_px?" for a near miss among the ``known`` names, else ""."""
+    close = difflib.get_close_matches(str(key), [str(k) for k in known], n=1, cutoff=0.6)
+    return f"; did you mean {path}{close[0]}?" if close else ""
 
 
 def apply_overrides(data: dict, assignments: list[str]) -> dict:
@@ -396,7 +403,7 @@ def build(cls: type, data: Any, path: str = ""):
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in fields:
-            raise ConfigError(f"{path}{key}: unknown config field")
+            raise ConfigError(f"{path}{key}: unknown config field{_did_you_mean(key, fields, path)}")
     values = {}
     for name, field in fields.items():
         full = f"{path}{name}"
@@ -575,18 +582,28 @@ def resolve_run_data(
     config_file: Path | None = None,
     assignments: list[str] | None = None,
 ) -> dict:
-    """default.yaml <- a saved config.yaml (``config_file``) <- the scenario's file <- --set, each
-    if given, later ones overriding earlier ones; returns the raw merged dict."""
+    """default.yaml <- a config file (``config_file``, e.g. a recorded run's config.yaml) <- the
+    scenario's file <- --set, each if given, later ones overriding earlier ones; returns the raw
+    merged dict. Without ``scenario``, a config file that names one (``scenario: gaze``) starts
+    from that scenario's file instead: default.yaml <- its file <- the config file <- --set (a
+    partial file had run with none of its scenario's settings; a recorded run's full config
+    sets every field, so it replays as it is)."""
     data = read_yaml(CONFIG_DIR / "default.yaml")
     if config_file is not None:
-        data = merge(data, read_yaml(config_file))
+        user = read_yaml(config_file)
+        named = user.get("scenario")
+        if scenario is None and isinstance(named, str) and named in available_scenarios():
+            data = merge(data, _scenario_file(named))
+        data = merge(data, user)
     if scenario is not None:
-        if scenario not in available_scenarios():
-            raise ConfigError(
-                f"unknown scenario {scenario!r}; choose one of: {', '.join(available_scenarios())}"
-            )
-        data = merge(data, read_yaml(CONFIG_DIR / "scenarios" / f"{scenario}.yaml"))
+        data = merge(data, _scenario_file(scenario))
     return apply_overrides(data, assignments or [])
+
+
+def _scenario_file(scenario: str) -> dict:
+    if scenario not in available_scenarios():
+        raise ConfigError(f"unknown scenario {scenario!r}; choose one of: {', '.join(available_scenarios())}")
+    return read_yaml(CONFIG_DIR / "scenarios" / f"{scenario}.yaml")
 
 
 def load_run_config(

@@ -82,6 +82,7 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
         "fall_reason": run.get("fall_reason", ""),
         "fall_time_s": run.get("fall_time_s"),
         "sim_time_s": float(log["t"][-1] + cfg.sim.dt_control_s) if log else 0.0,
+        "duration_s": cfg.duration_s,
         **{k: run[k] for k in TIMING_FIELDS if k in run},
     }
     if cfg.push.enabled:  # judged only if it is over before the run's end
@@ -352,13 +353,26 @@ def _cell(v) -> str:
 
 def compare(dir_a: Path, dir_b: Path) -> str:
     """A table of the summaries' metrics that differ: a, b and b − a for numbers; "-" where a
-    summary lacks the metric; a text too long for its column is printed whole, below its name."""
+    summary lacks the metric; a text too long for its column is printed whole, below its name.
+    The machine's timings (TIMING_FIELDS: they differ between any two runs) come last, apart."""
     a = flatten(read_summary(Path(dir_a) / "summary.json"))
     b = flatten(read_summary(Path(dir_b) / "summary.json"))
     keys = [k for k in sorted(set(a) | set(b)) if not k.startswith("final_joint_angles_rad")
             and not (k in a and k in b and _same(a[k], b[k]))]
+    timing = [k for k in keys if k.split(".")[0] in TIMING_FIELDS]
+    behaviour = [k for k in keys if k not in timing]
     width = max([52, *map(len, keys)])
-    lines = [f"{'metric':<{width}} {'A':>{CELL}} {'B':>{CELL}} {'B - A':>12}"]
+    header = f"{'metric':<{width}} {'A':>{CELL}} {'B':>{CELL}} {'B - A':>12}"
+    lines = [header, *_compare_rows(a, b, behaviour, width)] if behaviour else [
+        "no metric differs (the joint angles are not compared)" + (", but the timings:" if timing else "")]
+    if timing:
+        lines += ["", "timings (this machine's: they differ from run to run)", *([] if behaviour else [header]),
+                  *_compare_rows(a, b, timing, width)]
+    return "\n".join(lines)
+
+
+def _compare_rows(a: dict, b: dict, keys: list[str], width: int) -> list[str]:
+    lines = []
     for key in keys:
         cells = [_cell(d[key]) if key in d else ABSENT for d in (a, b)]
         if max(map(len, cells)) > CELL:
@@ -367,6 +381,4 @@ def compare(dir_a: Path, dir_b: Path) -> str:
         va, vb = a.get(key), b.get(key)
         delta = f"{vb - va:+12.4g}" if _is_number(va) and _is_number(vb) else ""
         lines.append(f"{key:<{width}} {cells[0]:>{CELL}} {cells[1]:>{CELL}} {delta}".rstrip())
-    if len(lines) == 1:
-        return "no metric differs (the joint angles are not compared)"
-    return "\n".join(lines)
+    return lines

@@ -10,7 +10,8 @@ upscaled image that centre is at (u + 0.5)·scale - 0.5, drawn with OpenCV's sub
 
 Legend: the detected target is a green circle with a cross, the desired point (s*) a white
 cross, the visibility bounds of the paper's image constraint rectangles (image bound solid,
-safety bound dashed, interactive bound in cyan; all red while the constraint is active).
+safety bound dashed, interactive bound in cyan; red while a row of theirs acts: the image edge
+for any of them, the field of view's margins for its own rows only).
 """
 
 from __future__ import annotations
@@ -127,10 +128,11 @@ def _finite_uv(p) -> tuple[float, float] | None:
 
 def bound_rectangles(camera: PinholeCamera, fov, occlusion) -> dict | None:
     """``draw_camera_overlay``'s bounds_px of the visibility constraints that are on (each None or
-    with ``enabled``, ``active``, ``safety_px``, ``interactive_px``): the image's edges
-    (``camera.edges_px``, as the rows take them) and the field of view's two margins inside them.
-    The occlusion's margins lie outside the image (they keep points out), off the picture: only
-    the edges are drawn for it. None when neither is on."""
+    with ``name``, ``enabled``, ``active``, ``safety_px``, ``interactive_px``): the image's edges
+    (``camera.edges_px``, as the rows take them) and the field of view's two margins inside them;
+    ``acting``: the names of those with a row acting now. The occlusion's margins lie outside the
+    image (they keep points out), off the picture: only the edges are drawn for it. None when
+    neither is on."""
     on = [c for c in (fov, occlusion) if c is not None and c.enabled]
     if not on:
         return None
@@ -139,7 +141,8 @@ def bound_rectangles(camera: PinholeCamera, fov, occlusion) -> dict | None:
     def inset(d):
         return (u_lo + d, v_lo + d, u_hi - d, v_hi - d)
 
-    rectangles = {"image": inset(0.0), "active": any(bool(np.any(c.active)) for c in on)}
+    acting = tuple(c.name for c in on if np.any(c.active))
+    rectangles = {"image": inset(0.0), "active": bool(acting), "acting": acting}
     if fov in on:
         rectangles["safety"], rectangles["interactive"] = inset(fov.safety_px), inset(fov.interactive_px)
     return rectangles
@@ -153,7 +156,8 @@ def draw_camera_overlay(rgb: np.ndarray, camera: PinholeCamera, *, scale: int = 
     target_px: (u, v) or (u, v, radius_px) of the detection, green circle + cross; desired_px:
     (u, v), white cross; points: (u_px, v_px, colour, label) items (colour a COLORS_RGB name),
     a dot and its label; bounds_px: {'image' | 'safety' | 'interactive': (u_min, v_min, u_max,
-    v_max), 'active': bool}, any subset; text_lines: top left, on a dark box. Anything None or
+    v_max), 'active': bool, 'acting': constraint names}, any subset ('active': all red; with
+    'acting', the margins red only when 'fov' acts); text_lines: top left, on a dark box. Anything None or
     NaN is not drawn (a target not seen). Text is UTF-8 (OpenCV 5's built-in font draws ë, θ, ±).
     """
     arr = np.asarray(rgb)
@@ -170,13 +174,16 @@ def draw_camera_overlay(rgb: np.ndarray, camera: PinholeCamera, *, scale: int = 
 
     if bounds_px:
         styles = {"image": (max(1, scale), None), "safety": (1, int(3 * scale + 2)), "interactive": (1, None)}
-        unknown = set(bounds_px) - set(styles) - {"active"}
+        unknown = set(bounds_px) - set(styles) - {"active", "acting"}
         if unknown:
-            raise ValueError(f"bounds_px: unknown key(s) {sorted(unknown)} (known: image, safety, interactive, active)")
+            raise ValueError(f"bounds_px: unknown key(s) {sorted(unknown)} "
+                             "(known: image, safety, interactive, active, acting)")
         active = bool(np.any(bounds_px.get("active", False)))  # a per-point array: any of them
+        margins_active = "fov" in bounds_px["acting"] if "acting" in bounds_px else active
         for name, (thickness, dash) in styles.items():
             if bounds_px.get(name) is not None:
-                color = color_rgb(ACTIVE_COLOR if active else BOUND_COLORS[name])
+                red = active if name == "image" else margins_active
+                color = color_rgb(ACTIVE_COLOR if red else BOUND_COLORS[name])
                 c.rectangle(bounds_px[name], color, thickness, dash)
 
     for item in points:

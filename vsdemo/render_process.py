@@ -52,6 +52,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from vsdemo.camera import PinholeCamera
+from vsdemo.child_process import start_deaf_to_ctrl_c
 from vsdemo.quiet_pybullet import pybullet
 from vsdemo.render import CameraImage, SceneRenderer
 
@@ -307,7 +308,8 @@ def _build_world(client: int, scene: SceneDescription) -> tuple[int, dict[str, i
 
 def _child_main(conn, scene: SceneDescription, joint_names: list[str], shm_name: str | None, slots: int,
                 detectors: list[DetectorSpec]) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle (also when
+    # started from another thread than the main one: see vsdemo.child_process)
     shm, slot_views, views = None, [], None
     try:
         if detectors:
@@ -492,7 +494,7 @@ class RenderProcess:
             daemon=True,
         )
         try:
-            self._proc.start()
+            start_deaf_to_ctrl_c(self._proc)
         except BaseException:
             del self._slot_views
             _close_process(None, parent_conn, self._shm, 0.0)

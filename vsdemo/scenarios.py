@@ -13,6 +13,8 @@ same numbers the tests assert).
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 import numpy as np
@@ -124,8 +126,12 @@ class Scenario:
         if summary["fell"]:
             failures.append(f"fell: {summary['fall_reason']}")
         elif not summary["complete"]:  # interrupted: what it would have shown after is unknown
-            failures.append(NotShown(f"the run stopped at {summary['sim_time_s']:.2f} s "
-                                     f"({summary['stopped_reason'] or 'reason unknown'}), before its end"))
+            why = summary["stopped_reason"] or "reason unknown"
+            if summary["sim_time_s"] >= summary.get("duration_s", math.inf) - 1e-9:  # (a last write failed)
+                failures.append(NotShown(f"the run reached its end ({summary['sim_time_s']:.2f} s) but did not "
+                                         f"finish ({why})"))
+            else:
+                failures.append(NotShown(f"the run stopped at {summary['sim_time_s']:.2f} s ({why}), before its end"))
         if summary["qp_failures"]:
             failures.append(f"{summary['qp_failures']} QP failures")
         return failures

@@ -10,6 +10,7 @@ import signal
 import threading
 from pathlib import Path
 
+from ..child_process import start_deaf_to_ctrl_c
 from ..config import RunConfig
 from .commands import Commands, QueueCommands
 from .runner import RealTimeRunner
@@ -66,7 +67,8 @@ class LatestSlot:
 
 def _child_main(cfg: RunConfig, runs_dir: Path, queue, conn, stop) -> None:
     """The loop's process: commands from ``queue``, newest snapshot out through ``conn``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the UI, which stops us
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the UI, which stops us (also
+    # when started from another thread than the main one: see vsdemo.child_process)
     commands = Commands()
     slot = LatestSlot()
     done = threading.Event()
@@ -130,7 +132,7 @@ class ProcessBackend:
         self._thread = threading.Thread(target=self._receive, name="vsdemo-snapshots", daemon=True)
 
     def start(self) -> None:
-        self._proc.start()
+        start_deaf_to_ctrl_c(self._proc)
         self._send_end.close()  # the child holds the only writer: EOF when it exits
         # The loop runs at the priority the UI started with; this thread (which goes on to
         # create viser's server and the stream) and the receiver below yield to it.

@@ -56,6 +56,12 @@ TASK_GAIN_RANGES = {  # where a task's range differs from GAIN_RANGES
 # What the UI switches on and off. Tasks and constraints switch live; the modelling error
 # (a joint offset in the controller's model, paper IV-B) rebuilds the scenario.
 TOGGLES = ("gaze", "hand", "fov", "occlusion", "self_collision", "use_Le_dot", "model_error")
+TOGGLE_LABELS = {  # the checkboxes' labels (and the rebuild notices')
+    "gaze": "Gaze task (IBVS, eq. 14)", "hand": "Hand task (PBVS, eq. 14)",
+    "fov": "Field of view (eq. 23)", "occlusion": "Occlusion avoidance (eq. 24)",
+    "self_collision": "Self-collision", "use_Le_dot": "L̇e term (eq. 14)",
+    "model_error": "Modelling error (IV-B, rebuilds)",
+}
 
 
 def gain_ranges(task: str) -> tuple[tuple[float, float], ...]:

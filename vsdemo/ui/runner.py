@@ -35,8 +35,8 @@ from ..config import (
 from ..loop import ClosedLoop, hand_goal_pose
 from ..record import OutputDirError
 from ..targets import Move, TargetScript
-from .commands import (GAIN_TASKS, PUSH_DURATION_S, TOGGLES, Commands, clamp_gains, clamp_push, clamp_target,
-                       hand_goal_from_client)
+from .commands import (GAIN_TASKS, PUSH_DURATION_S, TOGGLE_LABELS, TOGGLES, Commands, clamp_gains, clamp_push,
+                       clamp_target, hand_goal_from_client)
 from .recording import SessionRecording, replay_command
 from .snapshot import (ConvergenceWatch, Snapshot, fill_balance, fill_camera, fill_contacts, fill_controller,
                        fill_gaze, fill_hand, fill_target, scene_objects)
@@ -317,7 +317,8 @@ class RealTimeRunner:
         else:
             settings = {**self.settings, name: on}
             if self.build(settings=settings):
-                self.notice = f"rebuilt the scenario with {name.replace('_', ' ')} {'on' if on else 'off'}"
+                label = TOGGLE_LABELS[name].split(" (")[0]
+                self.notice = f"rebuilt with {label} {'on' if on else 'off'}: the scenario restarted at t = 0"
 
     def _apply_event(self, name: str, value) -> None:
         loop = self.loop
@@ -444,7 +445,8 @@ class RealTimeRunner:
                 self._stop_recording("fell")
 
     def run(self) -> None:
-        self.build()
+        if not self.stop.is_set():  # (a Ctrl-C while this process imported: no build to wait for)
+            self.build()
         period_pub = 1.0 / SNAPSHOT_HZ
         next_pub = time.perf_counter()
         deadline = None

@@ -44,6 +44,15 @@ def why_not_bindable(host: str, port: int) -> str | None:
     return None
 
 
+def browser_url(host: str, port: int) -> str:
+    """The URL to open for a UI bound to host: the address bound (localhost may resolve to
+    another); bound to all of this machine's addresses (0.0.0.0, ::), its loopback one, named so."""
+    if host in ("0.0.0.0", "::"):
+        loopback = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
+        return f"http://{loopback}:{port} (bound to all addresses, {host}: this machine's address from others)"
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
 def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
            ready: Callable[[App], None] | None = None,
            stop: threading.Event | None = None) -> int:
@@ -68,11 +77,17 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
 
     sim = server = app = None
     previous = {}
+    interrupted = threading.Event()
+
+    def interrupt(signum, frame):
+        interrupted.set()  # also heard where a library swallows the exception (trimesh's
+        raise KeyboardInterrupt  # `except BaseException` while the robot's meshes load)
+
     if threading.current_thread() is threading.main_thread():
         # Ctrl-C and SIGTERM end the UI cleanly (KeyboardInterrupt below), also when the shell
         # started it with SIGINT ignored (a background job of a non-interactive shell).
         for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, signal.default_int_handler)
+            previous[sig] = signal.signal(sig, interrupt)
     try:
         sim = ProcessBackend(cfg, runs_dir)
         sim.start()  # the process backend lowers this thread's priority: see ProcessBackend.start
@@ -81,17 +96,20 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
             print(f"error: cannot serve the UI on {host}:{port}: {PORT_IN_USE}", file=sys.stderr)
             return 2
         app = App(server, sim, cfg, runs_dir)
+        if interrupted.is_set():
+            return 0
         app.start()
-        shown = f"[{host}]" if ":" in host else host  # the address bound (localhost may resolve to another)
-        print(f"vsdemo UI: http://{shown}:{port}  (scenario {cfg.scenario}, loop in a child process; "
+        print(f"vsdemo UI: {browser_url(host, port)}  (scenario {cfg.scenario}, loop in a child process; "
               "Ctrl-C to quit)", flush=True)
         if ready is not None:
             ready(app)
-        while sim.alive():
+        while sim.alive() and not interrupted.is_set():
             if stop is not None and stop.wait(0.2):
                 return 0
             if stop is None:
                 time.sleep(0.2)
+        if interrupted.is_set():
+            return 0
         print("error: the simulation process stopped unexpectedly", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -6,6 +6,7 @@ stream at all. All tabs share one scene and one set of controls. Callbacks only 
 
 from __future__ import annotations
 
+import html
 import math
 import os
 import threading
@@ -17,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError, RunConfig, available_scenarios, load_run_config
-from .commands import GAIN_TASKS, PUSH_MAX_N, TARGET_BOX_M, TOGGLES, clamp_gains, clamp_target, gain_ranges
+from .commands import (GAIN_TASKS, PUSH_MAX_N, TARGET_BOX_M, TOGGLE_LABELS, TOGGLES, clamp_gains, clamp_target,
+                       gain_ranges)
 from .panel import camera_legend, camera_panel_image, placeholder_image
 from .runner import config_toggles
 from .snapshot import Snapshot
@@ -33,6 +35,7 @@ TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop
 SLOW_RTF = 0.9            # the loop below this real-time factor ...
 SLOW_ALERT_S = 3.0        # ... for this long (wall clock): the alert says the run is in slow motion
 NOTICE_S = 30.0           # a notice (the answer to a user's action) stays this long in the alert
+ACTING_LABELS = {"fov": "field of view", "occlusion": "occlusion"}  # image-bound rows acting (status)
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
 SHADOWS = False           # the Shadows checkbox's start: viser's shadow maps (3 extra render passes a
@@ -42,13 +45,6 @@ SHADOWS = False           # the Shadows checkbox's start: viser's shadow maps (3
 INITIAL_CAMERA_POSITION = (3.7, -0.25, 1.6)  # the browser's initial view (tests project with it)
 INITIAL_CAMERA_LOOK_AT = (0.7, 0.5, 0.8)
 INITIAL_CAMERA_FOV_RAD = math.radians(50.0)
-TOGGLE_LABELS = {
-    "gaze": "Gaze task (IBVS, eq. 14)", "hand": "Hand task (PBVS, eq. 14)",
-    "fov": "Field of view (eq. 23)", "occlusion": "Occlusion avoidance (eq. 24)",
-    "self_collision": "Self-collision", "use_Le_dot": "L̇e term (eq. 14)",
-    "model_error": "Modelling error (IV-B, rebuilds)",
-}
-
 INSTRUCTIONS = (
     "**Drag the gizmo** (arrows or planes) to move the red target, in the scenarios with one: the robot's gaze "
     "follows it with its whole body while balance stays a hard constraint. Targets out of "
@@ -76,6 +72,19 @@ def camera_caption(legend: str) -> str:
             f"x2){'; ' + legend if legend else ''}.</sub>")
 
 
+def status_html(rows: list[tuple[str, str]]) -> str:
+    """The status table with fixed columns, each value on one line: a markdown table sized its
+    columns to the longest value, and the column and the plots below jumped as values changed."""
+    cells = "".join(f'<tr><td style="{_LABEL_CELL}">{html.escape(k)}</td><td style="{_VALUE_CELL}" '
+                    f'title="{html.escape(v)}">{html.escape(v)}</td></tr>' for k, v in rows)
+    return (f'<table style="width:100%;table-layout:fixed;border-collapse:collapse;font-size:0.8em">'
+            f'<colgroup><col style="width:44%"><col></colgroup>{cells}</table>')
+
+
+_LABEL_CELL = "padding:1px 4px;vertical-align:top;opacity:0.75"
+_VALUE_CELL = "padding:1px 4px;white-space:nowrap;overflow:hidden;text-overflow:ellipsis"
+
+
 def _on_event_loop(callback):
     """``callback`` as an async viser callback: viser awaits it on its event loop as the client's
     message arrives, so the value a handle holds then is the client's. A plain callback runs
@@ -89,18 +98,18 @@ def _on_event_loop(callback):
 
 
 def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) -> str:
-    """The alert above the panels: the most urgent of fall, error, task trouble, notice (the
+    """The alert atop the left panel: the most urgent of fall, error, task trouble, notice (the
     answer to something the user did, for NOTICE_S of display: ``notice_for_s`` it has been shown),
     slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S), pause; a recording's
-    banner."""
+    banner. Its signs are in DejaVu Sans (emoji showed as empty boxes where no emoji font is)."""
     if s.status == "error":
         fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
-        text = f"⛔ **{fell}{s.error}**"
+        text = f"✖ **{fell}{s.error}**"
     elif s.status == "building":
-        text = "⏳ **Building the scenario...**"
+        text = "**Building the scenario...**"
     elif s.fell:
         when = f", at t = {s.fall_t:.2f} s" if s.fall_t is not None else ""
-        text = f"⛔ **The robot fell** ({s.fall_reason}{when}). Press **Reset**."
+        text = f"✖ **The robot fell** ({s.fall_reason}{when}). Press **Reset**."
     elif s.gaze_state == "not converging" and not s.gaze_on_hand:  # (on the hand: the hand's alert)
         text = ("⚠️ **The gaze task is not converging**: the target is out of the gaze's reach "
                 "while balance keeps priority (or its gains are too low). Bring the marker back.")
@@ -118,15 +127,15 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) 
     elif s.notice and notice_for_s < NOTICE_S:
         text = f"⚠️ {s.notice}"
     elif slow_for_s >= SLOW_ALERT_S:
-        text = (f"🐢 **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
+        text = (f"⚠️ **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
                 "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion. "
                 "Every visible tab or window of this page draws the 3D view: close the ones you do not watch.")
     elif s.status == "paused":
-        text = "⏸ **Paused**"
+        text = "❚❚ **Paused**"
     else:
         text = ""
     if s.recording:
-        text = f"🔴 **Recording** {s.recording_s:.1f} s into `{s.recording}`\n\n" + text
+        text = f"● **Recording** {s.recording_s:.1f} s into `{s.recording}`\n\n" + text
     return text
 
 
@@ -357,16 +366,19 @@ class App:
                                                  thickness=2.0, thickness_units="screen", visible=False)
 
     def _add_camera_panel(self, gui) -> None:
-        """Left panel: the robot's camera image, the status line and the error plots."""
+        """Left panel: the alert, the robot's camera image, the status table and the error plots."""
         import viser
 
         panel = gui.add_panel()
         with panel.add_tab("Robot camera", viser.Icon.CAMERA):
+            # The alert heads this panel, which holds no control: in the right panel every button
+            # below it moved by up to 94 px as it came and went (a second click missed its button).
+            self.alert = gui.add_markdown("")
             self.image = gui.add_image(placeholder_image("starting the simulation..."), label=None,
                                        format="jpeg", jpeg_quality=85)
-            self.camera_caption = gui.add_markdown(camera_caption(""))
-            self._legend = ""
-            self.status_md = gui.add_markdown("")
+            self.camera_caption = gui.add_markdown("")
+            self._caption = ""  # (written at the first frame)
+            self.status_html = gui.add_html("")
             # The task errors as in the paper's Fig. 2 (image point) and Fig. 4 (hand pose).
             self.plots = [
                 ErrorPlot(gui, "Gaze error (image point − desired)", ("e_u [px]", "e_v [px]"),
@@ -386,8 +398,8 @@ class App:
 
         gui.add_markdown("#### Visual servoing in a whole-body QP\n<sub>Agravante et al., RA-L 2017 · JVRC-1 "
                          "in PyBullet · pinocchio + DAQP QP every 5 ms</sub>")
-        self.alert = gui.add_markdown("")
         self._slow_since: float | None = None  # wall time the loop fell below SLOW_RTF (None: it is not)
+        self._kept_up_since: float | None = None  # ...and, the slow alert shown, since it kept up again
         self._notice: tuple[str, int] = ("", 0)  # the snapshot's notice (text, count)...
         self._notice_shown_s = 0.0  # ...and how long it has been on screen [s]
         self._notice_on_screen = False
@@ -632,7 +644,8 @@ class App:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=3.0)
+        if self._thread.ident is not None:  # started (a Ctrl-C may come between build and start)
+            self._thread.join(timeout=3.0)
 
     def _stream(self) -> None:
         period = 1.0 / SCENE_HZ
@@ -695,8 +708,10 @@ class App:
         if s.build != self._shown_build:
             self._shown_build = s.build
             self._update_scene_objects(s)
-            with self._gizmo_lock:  # a new build plays no script
-                self._gizmo_follows_script = False
+            with self._gizmo_lock:  # a new build plays no script, and starts the target at its start
+                self._gizmo_follows_script = False  # (a toggle that rebuilds, Record: the gizmo had
+                if s.target_m is not None and not self._dragging:  # stayed, and the next drag threw
+                    self.gizmo.position = tuple(s.target_m)  # the target back to where it was)
         if s.q is not None:
             self.robot_root.position = s.q[:3]
             self.robot_root.wxyz = _wxyz(s.q[3:7])
@@ -767,9 +782,10 @@ class App:
             self.image.image = camera_panel_image(s)
             self.updates["image"] += 1
         legend = camera_legend(s) if s.has_camera and s.image is not None else ""
-        if legend != self._legend:  # what this scenario's overlay draws (written on a change only)
-            self._legend = legend
-            self.camera_caption.content = camera_caption(legend)
+        caption = camera_caption(legend) if s.has_camera else ""
+        if caption != self._caption:  # what this scenario's overlay draws (written on a change only)
+            self._caption = caption
+            self.camera_caption.content = caption
 
     def _update_status(self, s: Snapshot) -> None:
         self.plots[0].handle.visible = s.toggles.get("gaze") is not None  # (hidden without the task)
@@ -790,7 +806,9 @@ class App:
         self.push_button.disabled = bool(s.recording) and s.pushes_left == 0
         self._update_alert(s)
         self._sanitize_gui()
-        self.status_md.content = self._status_text(s)
+        html = status_html(self._status_rows(s))
+        if self.status_html.content != html:
+            self.status_html.content = html
         if s.scenario and s.status != "building" and s.scenario != self._loop_scenario:
             # The loop switched (this tab's choice, another tab's, a replay): shown. Written on a
             # change only, as the checkboxes are: written from every snapshot, the old name raced
@@ -841,8 +859,15 @@ class App:
         now = time.perf_counter()
         if s.status == "running" and s.rtf < SLOW_RTF:  # (a NaN rtf, no estimate yet, is not slow)
             self._slow_since = self._slow_since if self._slow_since is not None else now
+            self._kept_up_since = None
+        elif s.status == "running" and self._slow_since is not None and now - self._slow_since >= SLOW_ALERT_S:
+            # Shown, it goes once the loop has kept up for SLOW_ALERT_S as well: with the real-time
+            # factor hovering at SLOW_RTF it came and went every few seconds.
+            self._kept_up_since = self._kept_up_since if self._kept_up_since is not None else now
+            if now - self._kept_up_since >= SLOW_ALERT_S:
+                self._slow_since = self._kept_up_since = None
         else:
-            self._slow_since = None
+            self._slow_since = self._kept_up_since = None
         notice = (s.notice, s.notice_count)
         if notice != self._notice:
             self._notice, self._notice_shown_s = notice, 0.0
@@ -857,11 +882,10 @@ class App:
     @staticmethod
     def _active_constraints(s: Snapshot) -> str:
         on = [TOGGLE_LABELS[n].split(" (")[0] for n in ("fov", "occlusion", "self_collision") if s.toggles.get(n)]
-        if s.bounds_px is not None and s.bounds_px.get("active"):
-            on.append("(an image bound is active now)")
         return ", ".join(on) or "–"
 
-    def _status_text(self, s: Snapshot) -> str:
+    def _status_rows(self, s: Snapshot) -> list[tuple[str, str]]:
+        """The status table's (label, value) rows: the same rows all through a scenario."""
         def f(x, fmt):
             return fmt.format(x) if x is not None and math.isfinite(x) else "–"
 
@@ -869,10 +893,13 @@ class App:
         if s.gaze_error_px is not None:
             gaze += f" · {math.hypot(*s.gaze_error_px):.1f} px"
         target = "–" if s.target_m is None else "({:.2f}, {:.2f}, {:.2f}) m".format(*s.target_m)
+        state = s.status + (" · script playing" if s.script_playing else "")
+        if s.fell and s.status == "running":  # the simulation goes on: the robot lies on the floor
+            state = "fell" + (f" at t = {s.fall_t:.2f} s" if s.fall_t is not None else "") + " · press Reset"
         rows = [
-            ("state", s.status + (" · script playing" if s.script_playing else "")),
+            ("state", state),
             ("sim time", f"{s.t:.2f} s"),
-            ("real-time factor", f(s.rtf, "{:.2f}")),
+            ("real-time factor", f(s.rtf if s.status == "running" else None, "{:.2f}")),  # (paused: none)
             ("deadline misses", f"{s.deadline_misses} (last 1 s: {s.misses_last_s}, slips: {s.slips})"),
             ("lag behind real time, p99", f(s.lag_ms_p99, "{:.1f} ms")),
             ("loop tick median / p99", f"{f(s.tick_ms_median, '{:.2f}')} / {f(s.tick_ms_p99, '{:.1f}')} ms"),
@@ -880,11 +907,12 @@ class App:
             ("QP failures / visibility relaxed", f"{s.qp_failures} / {s.qp_relaxed_ticks} ticks"),
             ("balance margin", f(s.balance_margin_m * 1e3 if s.balance_margin_m is not None else None, "{:.0f} mm")),
             ("gaze", gaze),
-            ("gaze error", "–" if s.gaze_error_px is None else "{:.1f} px".format(math.hypot(*s.gaze_error_px))),
             ("hand", s.hand_state + ("" if s.hand_error is None else
                                      # (in the plot's units)
                                      " · {:.1f} cm, {:.1f}°".format(s.hand_error[0] * 100, math.degrees(s.hand_error[1])))),
             ("active constraints", self._active_constraints(s)),
+            ("image bound acting", "–" if s.bounds_px is None else
+             ", ".join(ACTING_LABELS[n] for n in s.bounds_px.get("acting", ())) or "none"),
             ("target (sim)", target),
         ]
         if s.wall_pixels is not None:  # the occlusion's outcome in the image (the constraint holds
@@ -892,4 +920,4 @@ class App:
             rows.append(("wall in the camera image", f"{s.wall_pixels} px"))
         if s.status == "building":  # the numbers are the last build's, not the coming one's
             rows = [rows[0]] + [(k, "–") for k, _ in rows[1:]]
-        return "| | |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
+        return rows
