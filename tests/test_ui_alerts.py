@@ -23,7 +23,8 @@ def test_a_loop_slower_than_real_time_says_so_after_the_delay():
     assert SLOW_RTF > 0.82
     assert alert_text(s, slow_for_s=SLOW_ALERT_S - 0.1) == ""
     text = alert_text(s, slow_for_s=SLOW_ALERT_S)
-    assert "Slower than real time" in text and "0.82" in text
+    assert "Slower than real time" in text and "0.82" in text and "tabs" not in text  # one tab: no advice on tabs
+    assert "2 tabs or windows show this page" in alert_text(s, slow_for_s=SLOW_ALERT_S, tabs=2)
     assert alert_text(running(rtf=1.0)) == ""
 
 
@@ -199,6 +200,13 @@ def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():
     goal[0] = pin.SE3(np.eye(3), np.array([0.4, -0.1, 1.0]))  # the goal moves: converging again
     s = running()
     fill_gaze(loop, s, watch)
+    assert s.gaze_state == "converging"
+    for k in range(round(2 * NOT_CONVERGING_AFTER_S / 0.025)):
+        loop.t += 0.025
+        fill_gaze(loop, s := running(), watch)
+    assert s.gaze_state == "not converging"
+    goal[0] = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, 0.6), goal[0].translation)  # turned only: the wrist moves too
+    fill_gaze(loop, s := running(), watch)
     assert s.gaze_state == "converging"
     stalled = alert_text(running(gaze_state="not converging", gaze_on_hand=True, hand_state="not converging"))
     assert "hand task is not converging" in stalled and "Bring the marker back" not in stalled

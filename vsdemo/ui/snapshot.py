@@ -186,7 +186,8 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     if g is None:
         return
     if loop.gaze_on_wrist:  # it follows the hand, which follows its goal: a goal move restarts it
-        watch.target_at(loop.t, loop.hand_goal(loop.t).translation, loop.sim.last_push_end_s)
+        # (the whole pose: a turn of the goal alone moves the wrist too, and said "not converging")
+        watch.target_at(loop.t, loop.hand_goal(loop.t).homogeneous.ravel(), loop.sim.last_push_end_s)
     elif loop.cfg.target.enabled:
         watch.target_at(loop.t, loop.sim.target_position(), loop.sim.last_push_end_s)
     s.gaze_on, s.gaze_use_Le_dot, s.gaze_on_hand = g.enabled, g.use_Le_dot, bool(loop.gaze_on_wrist)

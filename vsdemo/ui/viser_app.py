@@ -97,10 +97,11 @@ def _on_event_loop(callback):
     return run
 
 
-def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) -> str:
+def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0, tabs: int = 1) -> str:
     """The alert atop the left panel: the most urgent of fall, error, task trouble, notice (the
     answer to something the user did, for NOTICE_S of display: ``notice_for_s`` it has been shown),
-    slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S), pause; a recording's
+    slowness (the loop below SLOW_RTF for ``slow_for_s`` ≥ SLOW_ALERT_S; with more than one of
+    ``tabs`` connected, that each draws the 3D view), pause; a recording's
     banner. Its signs are in DejaVu Sans (emoji showed as empty boxes where no emoji font is)."""
     if s.status == "error":
         fell = f"The robot fell ({s.fall_reason}). " if s.fell else ""
@@ -128,8 +129,9 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0) 
         text = f"⚠️ {s.notice}"
     elif slow_for_s >= SLOW_ALERT_S:
         text = (f"⚠️ **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
-                "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion. "
-                "Every visible tab or window of this page draws the 3D view: close the ones you do not watch.")
+                "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion."
+                + (f" {tabs} tabs or windows show this page, and each visible one draws the 3D view: close the "
+                   "ones you do not watch." if tabs > 1 else ""))
     elif s.status == "paused":
         text = "❚❚ **Paused**"
     else:
@@ -450,7 +452,7 @@ class App:
         with gui.add_folder("Show", expand_by_default=False):
             self.show_forces = gui.add_checkbox("Contact forces (QP)", initial_value=True)
             self.show_com = gui.add_checkbox("CoM and support polygon", initial_value=True)
-            self.show_frustum = gui.add_checkbox("Camera frustum", initial_value=True)
+            self.show_frustum = gui.add_checkbox("Camera frustum and gaze line", initial_value=True)
             self.show_shadows = gui.add_checkbox(
                 "Shadows", initial_value=SHADOWS,
                 hint="Shadow maps: cheap with a GPU; a browser drawing in software redraws the view "
@@ -874,7 +876,8 @@ class App:
         elif self._notice_on_screen:  # NOTICE_S counts the time it is shown, not hidden by alerts
             self._notice_shown_s += now - self._alert_t
         self._alert_t = now
-        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since, self._notice_shown_s)
+        text = alert_text(s, 0.0 if self._slow_since is None else now - self._slow_since, self._notice_shown_s,
+                          len(self.server.get_clients()))
         self._notice_on_screen = bool(s.notice) and text.endswith(f"⚠️ {s.notice}")
         if self.alert.content != text:
             self.alert.content = text
