@@ -159,6 +159,8 @@ def test_the_status_says_fell_and_paused_gives_no_real_time_factor():
         assert dict(app._status_rows(running(bounds_px=bounds)))["image bound acting"] == "occlusion"
         assert dict(app._status_rows(running(bounds_px={**bounds, "acting": ()})))["image bound acting"] == "none"
         assert dict(app._status_rows(running()))["image bound acting"] == "–"  # no image bound on
+        assert "target (sim)" not in dict(app._status_rows(running()))  # a scenario without a target
+        assert dict(app._status_rows(running(target_m=(1.0, 0.0, 0.8))))["target (sim)"] == "(1.00, 0.00, 0.80) m"
     finally:
         server.stop()
 

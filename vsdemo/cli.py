@@ -14,6 +14,7 @@ from .record import OutputDirError, prepare_output_dir, refuse_non_folder
 EXIT_USAGE = 2
 UI_DEFAULT_SCENARIO = "gaze_occlusion"  # the richest scenario: gaze, wall, occlusion avoidance
 UI_DEFAULTS = {"host": "127.0.0.1", "port": 8080, "runs": Path("runs")}
+OPTION_FIELDS = {"--duration": "duration_s", "--seed": "seed", "--robot": "robot"}  # options that set a field
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, not argparse's usage + message
@@ -194,5 +195,9 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_ui(cfg, args.host, args.port, runs_dir=args.runs)
     except (ConfigError, OutputDirError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        message = str(exc)
+        for option, field in OPTION_FIELDS.items():  # an option's bad value named as the user typed it
+            if getattr(args, option.lstrip("-")) is not None and message.startswith(f"{field}: "):
+                message = f"{option} ({field}): {message[len(field) + 2:]}"
+        print(f"error: {message}", file=sys.stderr)
         return EXIT_USAGE

@@ -895,7 +895,6 @@ class App:
         gaze = s.gaze_state
         if s.gaze_error_px is not None:
             gaze += f" · {math.hypot(*s.gaze_error_px):.1f} px"
-        target = "–" if s.target_m is None else "({:.2f}, {:.2f}, {:.2f}) m".format(*s.target_m)
         state = s.status + (" · script playing" if s.script_playing else "")
         if s.fell and s.status == "running":  # the simulation goes on: the robot lies on the floor
             state = "fell" + (f" at t = {s.fall_t:.2f} s" if s.fall_t is not None else "") + " · press Reset"
@@ -916,8 +915,9 @@ class App:
             ("active constraints", self._active_constraints(s)),
             ("image bound acting", "–" if s.bounds_px is None else
              ", ".join(ACTING_LABELS[n] for n in s.bounds_px.get("acting", ())) or "none"),
-            ("target (sim)", target),
         ]
+        if s.target_m is not None:  # (the scenarios with a target)
+            rows.append(("target (sim)", "({:.2f}, {:.2f}, {:.2f}) m".format(*s.target_m)))
         if s.wall_pixels is not None:  # the occlusion's outcome in the image (the constraint holds
             # the edge's sampled points out; between them the wall can show: wall.edge_points)
             rows.append(("wall in the camera image", f"{s.wall_pixels} px"))
