@@ -13,12 +13,13 @@ import sys
 def run() -> int:
     try:
         from vsdemo.cli import main
+
+        return main()  # (it imports the simulator, pinocchio, viser when it needs them)
     except ModuleNotFoundError as exc:  # a package of requirements.txt missing
         if exc.name is None or exc.name.split(".")[0] == "vsdemo":
             raise
         print(f"error: Python module {exc.name!r} not found: pip install -r requirements.txt", file=sys.stderr)
         return 2
-    return main()
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Record one run of each paper scenario and copy its figures into docs/figures/ (committed,
-shown in the README). Usage: python scripts/make_readme_figures.py [scenario ...]"""
+shown in the README). Usage: python scripts/make_readme_figures.py [NAME ...] (the runs of RUNS
+below: the scenarios and the README's comparisons; all of them by default)"""
 
 import argparse
 import shutil

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from vsdemo.config import ConfigError, load_run_config
+from vsdemo.config import ConfigError, config_from_data, load_run_config
 
 APP = Path(__file__).resolve().parent.parent / "app.py"
 
@@ -149,6 +149,23 @@ def test_a_missing_package_is_named_in_one_line():
         "error: Python module 'yaml' not found: pip install -r requirements.txt"], r.stderr
 
 
+def test_ctrl_c_while_importing_is_one_line_and_a_missing_module_of_ours_a_traceback():
+    """Ctrl-C during the imports (a second or two): "interrupted", exit 130. A missing vsdemo
+    module is a broken checkout, not a package to install: its traceback is kept."""
+    prelude = ("import builtins, runpy, sys; real = builtins.__import__\n"
+               "def fake(name, *a, **k):\n"
+               "    if name == 'vsdemo.cli': raise {exc}\n"
+               "    return real(name, *a, **k)\n"
+               f"builtins.__import__ = fake; sys.argv = ['app.py', '--help']; runpy.run_path({str(APP)!r}, "
+               "run_name='__main__')\n")
+    r = subprocess.run([sys.executable, "-c", prelude.format(exc="KeyboardInterrupt")], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 130 and r.stderr.strip() == "interrupted", r.stderr
+    r = subprocess.run([sys.executable, "-c", prelude.format(exc="ModuleNotFoundError(name='vsdemo.cli')")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "Traceback" in r.stderr and "pip install" not in r.stderr, r.stderr
+
+
 def test_list_scenarios():
     r = run_app("--list-scenarios")
     assert r.returncode == 0
@@ -174,6 +191,7 @@ def test_headless_run_writes_summary(tmp_path):
     assert s["sim_time_s"] == pytest.approx(0.5)
     assert isinstance(s["realtime_factor"], float) and s["realtime_factor"] > 0
     assert set(s["tick_ms"]) >= {"median", "p99"}
+    assert s["duration_s"] == pytest.approx(0.5)  # what the run was to reach (a full disk: it tells)
     assert (out / "config.yaml").is_file()
     # The saved config repeats the run: it loads back to the same resolved config.
     assert load_run_config(config_file=out / "config.yaml") == load_run_config("stand", assignments=["duration_s=0.5"])
@@ -194,7 +212,10 @@ def test_a_config_file_naming_its_scenario_starts_from_that_scenarios_file(tmp_p
     full = tmp_path / "full.yaml"
     full.write_text(yaml.safe_dump(saved))
     assert to_plain(load_run_config(config_file=full)) == saved
-    assert load_run_config("stand", config_file=partial).scenario == "stand"
+    # with --scenario, the file's own scenario does not come under it
+    assert load_run_config("stand", config_file=partial) == load_run_config("stand", assignments=["duration_s=1"])
+    with pytest.raises(ConfigError, match=r"^gaze\.wieght: unknown config field; did you mean gaze\.weight\?"):
+        config_from_data({**saved, "gaze": {**saved["gaze"], "wieght": 1.0}})  # (robot files are built so too)
 
 
 def test_the_figure_script_names_its_runs_on_a_bad_name():

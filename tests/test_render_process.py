@@ -303,8 +303,24 @@ def test_children_start_deaf_to_ctrl_c_and_the_parent_keeps_its_handler():
     finally:
         child.join(timeout=10)
     plain = ctx.Process(target=_report_sigint_disposition, args=(child_conn,))
-    plain.start()  # the control: a plain start has Python's KeyboardInterrupt handler
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # (pytest itself may run with SIGINT ignored)
+    try:
+        plain.start()  # the control: a plain start has Python's KeyboardInterrupt handler
+    finally:
+        signal.signal(signal.SIGINT, before)
     try:
         assert parent_conn.poll(60) and parent_conn.recv() is False
     finally:
         plain.join(timeout=10)
+
+
+def test_the_render_process_starts_deaf_to_ctrl_c(loop, monkeypatch):
+    import vsdemo.render_process as render_process
+
+    started = []
+    real = render_process.start_deaf_to_ctrl_c
+    monkeypatch.setattr(render_process, "start_deaf_to_ctrl_c", lambda p: (started.append(p.name), real(p)))
+    rp = RenderProcess(scene_from_closed_loop(loop), render_joint_names(loop.sim.client, loop.sim.body),
+                       transport="pipe", max_in_flight=1, timeout_s=20.0)
+    rp.close()
+    assert started == ["vsdemo-render"]

@@ -28,6 +28,32 @@ def test_a_loop_slower_than_real_time_says_so_after_the_delay():
     assert alert_text(running(rtf=1.0)) == ""
 
 
+def test_the_slow_alert_counts_each_spell_and_each_recovery_afresh(monkeypatch):
+    """Slow 2 s (never shown), kept up 0.5 s, slow 1.5 s: 1.5 s of slowness, not shown. Shown,
+    kept up 2 s, a slow dip, kept up 2 s: still shown (the recovery starts over at the dip)."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        app = App(server, _NoSnapshots(), load_run_config("gaze_occlusion"))
+        clock = [100.0]
+        monkeypatch.setattr(viser_app, "time", SimpleNamespace(perf_counter=lambda: clock[0], sleep=time.sleep))
+        slow, ok = running(rtf=0.8), running(rtf=1.0)
+        for snapshot, then_s in ((slow, 2.0), (ok, 0.5), (slow, 1.5)):
+            app._update_alert(snapshot)
+            clock[0] += then_s
+        app._update_alert(slow)
+        assert app.alert.content == ""
+        clock[0] += SLOW_ALERT_S
+        app._update_alert(slow)
+        assert "Slower than real time** (real-time factor 0.80)" in app.alert.content
+        for snapshot, then_s in ((ok, 2.0), (slow, 0.0), (ok, 2.0)):
+            app._update_alert(snapshot)
+            clock[0] += then_s
+        app._update_alert(ok)
+        assert "Slower than real time** (real-time factor back to 1.00)" in app.alert.content
+    finally:
+        server.stop()
+
+
 def test_a_fall_a_task_in_trouble_or_a_notice_comes_before_slowness():
     assert "fell" in alert_text(running(rtf=0.5, fell=True, fall_reason="base below 0.5 m"), SLOW_ALERT_S + 1)
     assert "not converging" in alert_text(running(rtf=0.5, gaze_state="not converging"), SLOW_ALERT_S + 1)
@@ -83,6 +109,16 @@ def test_the_alert_names_what_is_lost_and_when_the_robot_fell():
     assert "hand's marker is not in the camera image" in on_hand and "Bring the marker back" not in on_hand
     assert "Target not in the camera image" in alert_text(running(gaze_state="not visible"))
     assert alert_text(running(gaze_state="waiting")) == ""  # no frame yet: nothing lost
+
+
+def test_an_app_stopped_before_it_started_stops():
+    """A Ctrl-C between building the App and starting its stream: stop() returns (it had raised
+    joining a thread never started, and the loop's process was left running)."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        App(server, _NoSnapshots(), load_run_config("gaze_occlusion")).stop()
+    finally:
+        server.stop()
 
 
 def test_a_notice_leaves_the_alert_after_a_while(monkeypatch):
@@ -168,9 +204,10 @@ def test_the_status_says_fell_and_paused_gives_no_real_time_factor():
 def test_the_status_table_has_fixed_columns_and_one_line_values():
     """Its columns do not follow the values' lengths (a markdown table's did, and the plots below
     jumped); text is escaped."""
-    table = viser_app.status_html([("state", "running"), ("a <b>", "x & y")])
+    table = viser_app.status_html([("state", "running"), ("a <b>", 'x & "y"')])
     assert "table-layout:fixed" in table and '<col style="width:44%">' in table
-    assert table.count("white-space:nowrap") == 2 and "a &lt;b&gt;" in table and "x &amp; y" in table
+    assert table.count("white-space:nowrap") == 2 and "a &lt;b&gt;" in table
+    assert table.count("x &amp; &quot;y&quot;") == 2  # the cell and its tooltip (an attribute)
 
 
 def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():

@@ -135,6 +135,87 @@ def test_ctrl_c_during_start_up_stops_the_ui_at_once_without_a_traceback():
     assert proc.returncode == 0 and "Traceback" not in text and "unexpectedly" not in text, text
 
 
+class _FakeBackend:
+    def __init__(self, cfg, runs_dir):
+        self.stopped = False
+
+    def start(self):
+        pass
+
+    def alive(self):
+        return not self.stopped
+
+    def stop(self):
+        self.stopped = True
+
+
+class _FakeServer:
+    def __init__(self, host, port, verbose):
+        self.port = port
+
+    def get_port(self):
+        return self.port
+
+    def stop(self):
+        pass
+
+
+def _ctrl_c_swallowed():
+    """A Ctrl-C that a library swallows (trimesh's `except BaseException` around a mesh load)."""
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.5)
+    except BaseException:  # noqa: BLE001 - what the library does
+        pass
+
+
+@pytest.mark.parametrize("where", ["building the app", "serving"])
+def test_a_ctrl_c_a_library_swallows_still_stops_the_ui(monkeypatch, tmp_path, where):
+    """run_ui's handler notes the Ctrl-C as well as raising it: swallowed while the App is built,
+    the App is not started and run_ui returns 0; swallowed while serving, it returns 0 too."""
+    import viser
+
+    from vsdemo.ui import backends, server as ui_server, viser_app
+
+    started = []
+
+    class App:
+        def __init__(self, *args):
+            if where == "building the app":
+                _ctrl_c_swallowed()
+
+        def start(self):
+            started.append(True)
+
+        def stop(self):
+            pass
+
+    monkeypatch.setattr(backends, "ProcessBackend", _FakeBackend)
+    monkeypatch.setattr(viser, "ViserServer", _FakeServer)
+    monkeypatch.setattr(viser_app, "App", App)
+    monkeypatch.setattr(ui_server, "why_not_bindable", lambda host, port: None)
+    hang = threading.Timer(10.0, lambda: os.kill(os.getpid(), signal.SIGTERM))  # (a hang ends as a failure)
+    hang.start()
+    t0 = time.monotonic()
+    try:
+        rc = ui_server.run_ui(load_run_config("stand"), "127.0.0.1", free_port(), runs_dir=tmp_path,
+                              ready=(lambda app: _ctrl_c_swallowed()) if where == "serving" else None)
+    finally:
+        hang.cancel()
+    assert rc == 0 and time.monotonic() - t0 < 5.0
+    assert started == ([] if where == "building the app" else [True])
+    assert signal.getsignal(signal.SIGINT) is not None  # the previous handler restored
+
+
+def test_the_printed_url_is_one_to_open():
+    from vsdemo.ui.server import browser_url
+
+    assert browser_url("127.0.0.1", 8080) == "http://127.0.0.1:8080"
+    assert browser_url("::1", 8080) == "http://[::1]:8080"
+    assert browser_url("0.0.0.0", 8080).startswith("http://127.0.0.1:8080 (bound to all addresses, 0.0.0.0")
+    assert browser_url("::", 8080).startswith("http://[::1]:8080 (bound to all addresses, ::")
+
+
 # ----------------------------------------------------------------------------- the browser test
 
 

@@ -37,6 +37,17 @@ def step(runner: RealTimeRunner, n: int) -> None:
         runner.tick()
 
 
+def test_a_loop_stopped_while_it_imported_builds_nothing(tmp_path):
+    """A Ctrl-C while the loop's process still imported: run() returns without a build to wait for."""
+    stop = threading.Event()
+    stop.set()
+    published = []
+    runner = RealTimeRunner(load_run_config("stand", assignments=LIGHT), Commands(), published.append, stop,
+                            runs_dir=tmp_path / "runs")
+    runner.run()
+    assert runner.loop is None and runner.build_count == 0 and not published
+
+
 @pytest.fixture(scope="module")
 def occlusion_runner(tmp_path_factory):
     runner = make_runner("gaze_occlusion", tmp_path_factory.mktemp("ui"))
@@ -210,7 +221,9 @@ def recorded_session(tmp_path_factory):
     r.commands.event("play_script")
     step(r, 150)
     r.commands.set("target", (1.2, 0.3, 1.0))  # take over mid-script: later script moves are void
+    r.commands.set("target_commands", 7)  # (the App's count: snapshots say what the loop applied)
     step(r, 100)
+    assert r.snapshot().target_commands == 7
     r.commands.event("target_home")
     step(r, 50)
     out = r.recording.out_dir

@@ -396,16 +396,22 @@ def test_a_new_build_puts_the_gizmo_on_its_target(app):
     app, _ = app
     start, dragged = np.array(app.cfg.target.start_m), np.array([1.12, -0.3, 1.05])
     app.gizmo.position = tuple(dragged)
-    app._update_scene(Snapshot(target_m=dragged, build=app._shown_build))
+    app._update_scene(Snapshot(target_m=dragged, build=app._shown_build, target_commands=app._target_commands))
     np.testing.assert_allclose(app.gizmo.position, dragged)  # the same build: the user's
-    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1))
+    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1, target_commands=app._target_commands))
     np.testing.assert_allclose(app.gizmo.position, start)
     app.gizmo.position = tuple(dragged)
     app._on_gizmo(SimpleNamespace(phase="start"))
-    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1))
+    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1, target_commands=app._target_commands))
     np.testing.assert_allclose(app.gizmo.position, dragged)  # the hand on it wins
-    app._on_gizmo(SimpleNamespace(phase="end"))
-    app.commands.take()
+    app._on_gizmo(SimpleNamespace(phase="end"))  # a drag sent during the build, not applied yet:
+    sent = app._target_commands
+    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1, target_commands=sent - 1))
+    np.testing.assert_allclose(app.gizmo.position, dragged)  # the target goes there next, the gizmo stays
+    app._update_scene(Snapshot(target_m=start, build=app._shown_build + 1, target_commands=sent))
+    np.testing.assert_allclose(app.gizmo.position, start)  # applied before the build: the build's start
+    settings, _ = app.commands.take()
+    assert settings["target_commands"] == sent and np.allclose(settings["target"], dragged)
 
 
 def test_a_script_is_playing_until_its_last_move_has_ended():

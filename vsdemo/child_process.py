@@ -6,7 +6,8 @@ numpy, scipy, matplotlib, pinocchio): a Ctrl-C then printed the child's Keyboard
 traceback, and the UI said its loop "stopped unexpectedly". Python keeps a SIGINT that is
 ignored when it starts ignored (it installs its KeyboardInterrupt handler only over the default
 action), and an ignored signal stays ignored across exec: so the parent ignores SIGINT for the
-moment it starts the child. The parent still handles Ctrl-C, and stops its children.
+moment it starts the child (a few ms: a Ctrl-C just then is lost). The parent handles Ctrl-C
+otherwise, and stops its children.
 """
 
 from __future__ import annotations
@@ -25,4 +26,5 @@ def start_deaf_to_ctrl_c(process) -> None:
     try:
         process.start()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if previous is not None:  # (None: a handler not installed from Python, not restorable)
+            signal.signal(signal.SIGINT, previous)

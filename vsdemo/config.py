@@ -586,8 +586,9 @@ def resolve_run_data(
     scenario's file <- --set, each if given, later ones overriding earlier ones; returns the raw
     merged dict. Without ``scenario``, a config file that names one (``scenario: gaze``) starts
     from that scenario's file instead: default.yaml <- its file <- the config file <- --set (a
-    partial file had run with none of its scenario's settings; a recorded run's full config
-    sets every field, so it replays as it is)."""
+    partial file had run with none of its scenario's settings; a recorded run's full config,
+    written by this version, sets every field, so it replays as it is; one of an older version
+    takes the fields it lacks from its scenario's file)."""
     data = read_yaml(CONFIG_DIR / "default.yaml")
     if config_file is not None:
         user = read_yaml(config_file)

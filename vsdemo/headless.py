@@ -82,7 +82,7 @@ def summarize(cfg: RunConfig, log: dict, run: dict) -> dict:
         "fall_reason": run.get("fall_reason", ""),
         "fall_time_s": run.get("fall_time_s"),
         "sim_time_s": float(log["t"][-1] + cfg.sim.dt_control_s) if log else 0.0,
-        "duration_s": cfg.duration_s,
+        "duration_s": round(cfg.duration_s / cfg.sim.dt_control_s) * cfg.sim.dt_control_s,  # (in whole ticks)
         **{k: run[k] for k in TIMING_FIELDS if k in run},
     }
     if cfg.push.enabled:  # judged only if it is over before the run's end

@@ -11,7 +11,8 @@
     fell                bool   base height/tilt left its band, or a non-foot body touched ground
     fall_reason, fall_time_s
     sim_time_s, wall_time_s, realtime_factor   (sim / wall, whole loop incl. physics)
-    duration_s          float  the simulated time the config asked for
+    duration_s          float  the simulated time the run was to reach (the config's duration_s in
+                               whole control ticks)
     tick_ms             {median, p99}  controller tick: model update + QP assembly + solve
     tick_split_ms       {model, assembly, solve}: medians of each part
     qp_failures         int    failed solves (each replaced by the fallback command)

@@ -137,6 +137,7 @@ class RealTimeRunner:
         self.notice_count = 0  # notices given so far: the same text given again is a new notice
         self.notice = ""   # a non-fatal message for the UI (a scenario that did not build, ...)
         self.seq = 0
+        self.target_commands = 0  # the UI's count of target commands, as last applied (snapshots carry it)
         self.settings: dict[Any, Any] = {}  # toggles and gains: folded into every build
         self.build_count = 0
         self.failed_builds = 0  # builds refused, and the scenario of the last: a tab shows its
@@ -271,6 +272,9 @@ class RealTimeRunner:
         if key == "paused":
             self.paused = bool(value)
             return
+        if key == "target_commands":  # (the App's own count, sent with each target)
+            self.target_commands = int(value)
+            return
         if loop is None:
             return
         if key == "target":
@@ -386,7 +390,8 @@ class RealTimeRunner:
         self.seq += 1
         loop = self.loop
         s = Snapshot(seq=self.seq, scenario=self.scenario_cfg.scenario, error=self.error, notice=self.notice,
-                     notice_count=self.notice_count, recorded=self.recorded, **self.stats())
+                     notice_count=self.notice_count, recorded=self.recorded, target_commands=self.target_commands,
+                     **self.stats())
         if status is not None:
             s.status = status
         elif self.error:

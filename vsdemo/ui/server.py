@@ -80,6 +80,8 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
     interrupted = threading.Event()
 
     def interrupt(signum, frame):
+        if interrupted.is_set():  # a second Ctrl-C while shutting down: the shutdown goes on (raised
+            return  # inside it, it left the loop's process running and the exit waiting on it)
         interrupted.set()  # also heard where a library swallows the exception (trimesh's
         raise KeyboardInterrupt  # `except BaseException` while the robot's meshes load)
 
@@ -122,5 +124,6 @@ def run_ui(cfg: RunConfig, host: str, port: int, *, runs_dir: Path,
         if server is not None:
             server.stop()
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            if handler is not None:  # (None: a handler not installed from Python, not restorable)
+                signal.signal(sig, handler)
 

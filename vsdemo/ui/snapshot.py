@@ -27,6 +27,7 @@ class Snapshot:
     q: np.ndarray | None = None         # sim truth: base position, quaternion xyzw, joints
     target_m: np.ndarray | None = None  # the sphere's position in the simulator
     target_home_m: tuple = (0.0, 0.0, 0.0)
+    target_commands: int = 0            # the UI's target commands (drags) the loop has applied
     target_radius_m: float = 0.05
     script_playing: bool = False
     has_camera: bool = False

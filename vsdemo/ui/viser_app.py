@@ -128,7 +128,8 @@ def alert_text(s: Snapshot, slow_for_s: float = 0.0, notice_for_s: float = 0.0, 
     elif s.notice and notice_for_s < NOTICE_S:
         text = f"⚠️ {s.notice}"
     elif slow_for_s >= SLOW_ALERT_S:
-        text = (f"⚠️ **Slower than real time** (real-time factor {s.rtf:.2f}): the simulation, its camera "
+        rate = f"real-time factor {s.rtf:.2f}" if s.rtf < SLOW_RTF else f"real-time factor back to {s.rtf:.2f}"
+        text = (f"⚠️ **Slower than real time** ({rate}): the simulation, its camera "
                 "and the browsers' 3D views share this machine's cores. The robot does the same, in slow motion."
                 + (f" {tabs} tabs or windows show this page, and each visible one draws the 3D view: close the "
                    "ones you do not watch." if tabs > 1 else ""))
@@ -345,6 +346,7 @@ class App:
         # a command still show the script's target, and must not pull the gizmo back to it. The
         # lock orders the stream's check-and-write against the callbacks' clear-and-write.
         self._gizmo_follows_script = False
+        self._target_commands = 0  # target commands sent; a snapshot says how many the loop applied
         self._gizmo_lock = threading.Lock()
         self.gizmo.on_update(_on_event_loop(self._on_gizmo))
         # The PBVS hand goal frame d: its own gizmo, with rotations (a pose goal).
@@ -478,7 +480,11 @@ class App:
         if phase == "end" and self._gizmo_clamped:
             self._gizmo_clamped = False
             self._resend_gizmo_position()
+        with self._gizmo_lock:
+            self._target_commands += 1
+            count = self._target_commands
         self.commands.set("target", tuple(p))
+        self.commands.set("target_commands", count)  # (after the target: the loop counts what it applied)
 
     def _resend_gizmo_position(self) -> None:
         """The clamped position to every tab, the dragging one included. During a drag viser
@@ -710,10 +716,12 @@ class App:
         if s.build != self._shown_build:
             self._shown_build = s.build
             self._update_scene_objects(s)
-            with self._gizmo_lock:  # a new build plays no script, and starts the target at its start
-                self._gizmo_follows_script = False  # (a toggle that rebuilds, Record: the gizmo had
-                if s.target_m is not None and not self._dragging:  # stayed, and the next drag threw
-                    self.gizmo.position = tuple(s.target_m)  # the target back to where it was)
+            with self._gizmo_lock:  # a new build plays no script, and starts the target at its start:
+                self._gizmo_follows_script = False  # the gizmo goes there (after a toggle that rebuilds
+                # or Record it had stayed, and the next drag threw the target back), unless a drag is on
+                # or one the loop has not applied yet was sent (during the build: it moves the target next)
+                if s.target_m is not None and not self._dragging and s.target_commands == self._target_commands:
+                    self.gizmo.position = tuple(s.target_m)
         if s.q is not None:
             self.robot_root.position = s.q[:3]
             self.robot_root.wxyz = _wxyz(s.q[3:7])
@@ -808,9 +816,9 @@ class App:
         self.push_button.disabled = bool(s.recording) and s.pushes_left == 0
         self._update_alert(s)
         self._sanitize_gui()
-        html = status_html(self._status_rows(s))
-        if self.status_html.content != html:
-            self.status_html.content = html
+        table = status_html(self._status_rows(s))
+        if self.status_html.content != table:
+            self.status_html.content = table
         if s.scenario and s.status != "building" and s.scenario != self._loop_scenario:
             # The loop switched (this tab's choice, another tab's, a replay): shown. Written on a
             # change only, as the checkboxes are: written from every snapshot, the old name raced
@@ -896,8 +904,9 @@ class App:
         if s.gaze_error_px is not None:
             gaze += f" · {math.hypot(*s.gaze_error_px):.1f} px"
         state = s.status + (" · script playing" if s.script_playing else "")
-        if s.fell and s.status == "running":  # the simulation goes on: the robot lies on the floor
-            state = "fell" + (f" at t = {s.fall_t:.2f} s" if s.fall_t is not None else "") + " · press Reset"
+        if s.fell and s.status in ("running", "paused"):  # (running: the robot lies on the floor)
+            state = ("fell" + (f" at t = {s.fall_t:.2f} s" if s.fall_t is not None else "") + " · press Reset"
+                     + (" · paused" if s.status == "paused" else ""))
         rows = [
             ("state", state),
             ("sim time", f"{s.t:.2f} s"),
@@ -918,9 +927,10 @@ class App:
         ]
         if s.target_m is not None:  # (the scenarios with a target)
             rows.append(("target (sim)", "({:.2f}, {:.2f}, {:.2f}) m".format(*s.target_m)))
-        if s.wall_pixels is not None:  # the occlusion's outcome in the image (the constraint holds
-            # the edge's sampled points out; between them the wall can show: wall.edge_points)
-            rows.append(("wall in the camera image", f"{s.wall_pixels} px"))
+        if s.wall_pixels is not None or s.toggles.get("occlusion") is not None:  # (a wall: before its first
+            # frame too) the occlusion's outcome in the image (the constraint holds the edge's sampled
+            # points out; between them the wall can show: wall.edge_points)
+            rows.append(("wall in the camera image", "–" if s.wall_pixels is None else f"{s.wall_pixels} px"))
         if s.status == "building":  # the numbers are the last build's, not the coming one's
             rows = [rows[0]] + [(k, "–") for k, _ in rows[1:]]
         return rows
