@@ -196,6 +196,8 @@ def test_the_status_says_fell_and_paused_gives_no_real_time_factor():
         assert dict(app._status_rows(running(bounds_px={**bounds, "acting": ()})))["image bound acting"] == "none"
         assert dict(app._status_rows(running()))["image bound acting"] == "–"  # no image bound on
         assert "target (sim)" not in dict(app._status_rows(running()))  # a scenario without a target
+        all_on = running(toggles={"fov": True, "occlusion": True, "self_collision": True})
+        assert dict(app._status_rows(all_on))["active constraints"] == "field of view, occlusion, self-collision"
         assert dict(app._status_rows(running(target_m=(1.0, 0.0, 0.8))))["target (sim)"] == "(1.00, 0.00, 0.80) m"
     finally:
         server.stop()
@@ -247,5 +249,14 @@ def test_the_gaze_on_the_hand_is_judged_from_the_hand_goals_moves():
     goal[0] = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, 0.6), goal[0].translation)  # turned only: the wrist moves too
     fill_gaze(loop, s := running(), watch)
     assert s.gaze_state == "converging"
+    gaze.enabled = False  # switched off a while, then on: judged afresh, not against the old move
+    for k in range(round(2 * NOT_CONVERGING_AFTER_S / 0.025)):
+        loop.t += 0.025
+        fill_gaze(loop, running(), watch)
+    gaze.enabled = True
+    for k in range(3):
+        loop.t += 0.025
+        fill_gaze(loop, s := running(), watch)
+        assert s.gaze_state == "converging"
     stalled = alert_text(running(gaze_state="not converging", gaze_on_hand=True, hand_state="not converging"))
     assert "hand task is not converging" in stalled and "Bring the marker back" not in stalled

@@ -110,10 +110,15 @@ class ConvergenceWatch:
         """Where the target (goal) is at ``t``; ``push_end_s``: when the last push on the robot ends."""
         moved = self._last_target is None or np.linalg.norm(position_m - self._last_target) > 1e-4
         if moved or push_end_s > self.last_move_t:
-            self.last_move_t = t
-            self.history.clear()
-            self._converged = False
+            self.restart(t)
         self._last_target = position_m
+
+    def restart(self, t: float) -> None:
+        """Judge afresh from ``t`` (a move, a push; a task switched off: switched back on, its first
+        second had been judged against the target's move long before, "not converging")."""
+        self.last_move_t = t
+        self.history.clear()
+        self._converged = False
 
     def state(self, t: float, error_norm: float, converged_below: float) -> str:
         hist = self.history
@@ -194,6 +199,7 @@ def fill_gaze(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     s.gaze_on, s.gaze_use_Le_dot, s.gaze_on_hand = g.enabled, g.use_Le_dot, bool(loop.gaze_on_wrist)
     s.desired_px = tuple(float(c) for c in loop.camera.normalized_to_pixel(*g.desired_xy))
     if not g.enabled:
+        watch.restart(loop.t)
         return
     if not g.visible:
         s.gaze_state = "not visible" if loop.perception.frames else "waiting"
@@ -213,6 +219,7 @@ def fill_hand(loop, s: Snapshot, watch: ConvergenceWatch) -> None:
     s.hand_goal = loop.hand_goal(loop.t).homogeneous
     watch.target_at(loop.t, s.hand_goal.ravel(), loop.sim.last_push_end_s)
     if not h.enabled:
+        watch.restart(loop.t)
         return
     if not h.visible:
         s.hand_state = "not visible"

@@ -35,7 +35,8 @@ TOGGLE_ACK_S = 1.0        # how long a user's checkbox change waits for the loop
 SLOW_RTF = 0.9            # the loop below this real-time factor ...
 SLOW_ALERT_S = 3.0        # ... for this long (wall clock): the alert says the run is in slow motion
 NOTICE_S = 30.0           # a notice (the answer to a user's action) stays this long in the alert
-ACTING_LABELS = {"fov": "field of view", "occlusion": "occlusion"}  # image-bound rows acting (status)
+# The constraints' short names in the status (on one line in its value column)
+SHORT_LABELS = {"fov": "field of view", "occlusion": "occlusion", "self_collision": "self-collision"}
 PLOT_WINDOW_S = 10.0      # sim seconds shown in the plot
 FORCE_ARROW_M_PER_N = 0.002
 SHADOWS = False           # the Shadows checkbox's start: viser's shadow maps (3 extra render passes a
@@ -892,8 +893,7 @@ class App:
 
     @staticmethod
     def _active_constraints(s: Snapshot) -> str:
-        on = [TOGGLE_LABELS[n].split(" (")[0] for n in ("fov", "occlusion", "self_collision") if s.toggles.get(n)]
-        return ", ".join(on) or "–"
+        return ", ".join(SHORT_LABELS[n] for n in ("fov", "occlusion", "self_collision") if s.toggles.get(n)) or "–"
 
     def _status_rows(self, s: Snapshot) -> list[tuple[str, str]]:
         """The status table's (label, value) rows: the same rows all through a scenario."""
@@ -923,7 +923,7 @@ class App:
                                      " · {:.1f} cm, {:.1f}°".format(s.hand_error[0] * 100, math.degrees(s.hand_error[1])))),
             ("active constraints", self._active_constraints(s)),
             ("image bound acting", "–" if s.bounds_px is None else
-             ", ".join(ACTING_LABELS[n] for n in s.bounds_px.get("acting", ())) or "none"),
+             ", ".join(SHORT_LABELS[n] for n in s.bounds_px.get("acting", ())) or "none"),
         ]
         if s.target_m is not None:  # (the scenarios with a target)
             rows.append(("target (sim)", "({:.2f}, {:.2f}, {:.2f}) m".format(*s.target_m)))
